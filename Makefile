@@ -1,0 +1,32 @@
+# ccmma: every target creates the virtual environment it needs.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+QUICK  ?=
+DEMO_SESSION ?= sample_sessions/paper-table2.h5
+
+.PHONY: install demo test lint bench clean
+
+$(BIN)/ccmma: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@touch $@
+
+install: $(BIN)/ccmma
+
+demo: install
+	@mkdir -p build
+	$(BIN)/ccmma calibrate $(DEMO_SESSION) -o build/demo --force --seed 1
+
+test: install
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q
+
+lint: install
+	$(BIN)/ruff check ccmma_cli tests benchmarks
+
+bench: install
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python benchmarks/run.py $(if $(QUICK),--quick,)
+
+clean:
+	rm -rf build .pytest_cache

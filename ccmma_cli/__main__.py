@@ -1,0 +1,3 @@
+from ccmma_cli.cli import main
+
+main()

@@ -1,0 +1,146 @@
+"""Numba kernels. Flat C-contiguous float64/int64 arrays in, arrays out.
+
+Rules (see docs/DESIGN.md): no Python objects, no random numbers, no I/O, no BLAS (`@`/np.dot):
+the 3x4 algebra is written out. `parallel=True` only over the population; each iteration writes
+its own slot of preallocated scratch/output arrays. Every kernel has a twin in `reference.py`.
+
+The chain is evaluated as p = M_1(q_1) C_1 M_2(q_2) C_2 ... M_J(q_J) C_J t, where
+C_j = Rz(theta_j) Tz(d_j) Tx(l_j) Rx(alpha_j) Ry(beta_j) holds the actual (nominal + error)
+parameters of joint j and M_j is Rz(q_j) for a revolute joint or Tz(q_j) for a prismatic one
+(both commute with the leading Rz(theta_j)). C_j depends on the individual only and M_j on the
+sample only, so the readings' sin/cos are computed once per session and every individual folds
+its errors into J constant transforms.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+PRISMATIC = 0
+REVOLUTE = 1
+
+
+@njit(cache=True)
+def _joint_constants(nominal, errors, out):
+    """nominal (J*5,), errors (J*5,) -> out (J, 12): row-major R (9) then t (3) of each C_j."""
+    J = out.shape[0]
+    for j in range(J):
+        l = nominal[5 * j] + errors[5 * j]
+        d = nominal[5 * j + 1] + errors[5 * j + 1]
+        a = nominal[5 * j + 2] + errors[5 * j + 2]
+        b = nominal[5 * j + 3] + errors[5 * j + 3]
+        th = nominal[5 * j + 4] + errors[5 * j + 4]
+        ct, st = np.cos(th), np.sin(th)
+        ca, sa = np.cos(a), np.sin(a)
+        cb, sb = np.cos(b), np.sin(b)
+        # R = Rz(th) Rx(a) Ry(b): the paper's Eq. 1 rotation block.
+        out[j, 0] = ct * cb - st * sa * sb
+        out[j, 1] = -st * ca
+        out[j, 2] = ct * sb + st * sa * cb
+        out[j, 3] = st * cb + ct * sa * sb
+        out[j, 4] = ct * ca
+        out[j, 5] = st * sb - ct * sa * cb
+        out[j, 6] = -ca * sb
+        out[j, 7] = sa
+        out[j, 8] = ca * cb
+        out[j, 9] = l * ct
+        out[j, 10] = l * st
+        out[j, 11] = d
+
+
+@njit(cache=True)
+def _probe(n, trig, jtype, C, tool):
+    """Probe position of sample n for one individual's constants C (J, 12)."""
+    J = C.shape[0]
+    x = tool[0]
+    y = tool[1]
+    z = tool[2]
+    for j in range(J - 1, -1, -1):
+        nx = C[j, 0] * x + C[j, 1] * y + C[j, 2] * z + C[j, 9]
+        ny = C[j, 3] * x + C[j, 4] * y + C[j, 5] * z + C[j, 10]
+        nz = C[j, 6] * x + C[j, 7] * y + C[j, 8] * z + C[j, 11]
+        if jtype[j] == REVOLUTE:
+            c = trig[n, j, 0]
+            s = trig[n, j, 1]
+            x = c * nx - s * ny
+            y = s * nx + c * ny
+            z = nz
+        else:
+            x = nx
+            y = ny
+            z = nz + trig[n, j, 0]
+    return x, y, z
+
+
+@njit(cache=True, parallel=True)
+def positions_population(trig, jtype, nominal, errors, tool, consts, out):
+    """Probe positions for a population.
+
+    trig (N, J, 2): (cos q, sin q) for revolute columns, (q_mm, 0) for prismatic ones;
+    jtype (J,) int64; nominal (J*5,); errors (P, J*5); tool (3,); consts (P, J, 12) scratch;
+    out (P, N, 3) mm.
+    """
+    P = errors.shape[0]
+    N = trig.shape[0]
+    for i in prange(P):
+        _joint_constants(nominal, errors[i], consts[i])
+        for n in range(N):
+            x, y, z = _probe(n, trig, jtype, consts[i], tool)
+            out[i, n, 0] = x
+            out[i, n, 1] = y
+            out[i, n, 2] = z
+
+
+@njit(cache=True, parallel=True)
+def objective_population(trig, jtype, nominal, errors, tool, group_start, pair_a, pair_b,
+                         pair_dist_mm, pair_weight, consts, centroids, out):
+    """Distance error objective F (MODEL.md §4) for a population.
+
+    Samples must be sorted by group (one group = one hole of one placement): group g holds
+    samples group_start[g] .. group_start[g+1]-1. pair_* list the hole pairs of each placement
+    (indices into groups), their certified distance and weight n_a n_b / (n_a + n_b).
+    consts (P, J, 12) and centroids (P, G, 3) are scratch; out (P,) receives F.
+
+    The repeatability term is accumulated per group about the group's first sample (a shift of
+    millimetres at most), so the sum of squares does not cancel catastrophically the way the
+    textbook sum(|p|^2) - n|c|^2 would with coordinates of a metre.
+    """
+    P = errors.shape[0]
+    G = group_start.shape[0] - 1
+    K = pair_a.shape[0]
+    for i in prange(P):
+        C = consts[i]
+        _joint_constants(nominal, errors[i], C)
+        F = 0.0
+        for g in range(G):
+            s0 = group_start[g]
+            s1 = group_start[g + 1]
+            ox, oy, oz = _probe(s0, trig, jtype, C, tool)
+            s1x = 0.0
+            s1y = 0.0
+            s1z = 0.0
+            s2 = 0.0
+            for n in range(s0 + 1, s1):
+                x, y, z = _probe(n, trig, jtype, C, tool)
+                dx = x - ox
+                dy = y - oy
+                dz = z - oz
+                s1x += dx
+                s1y += dy
+                s1z += dz
+                s2 += dx * dx + dy * dy + dz * dz
+            cnt = s1 - s0
+            F += s2 - (s1x * s1x + s1y * s1y + s1z * s1z) / cnt
+            centroids[i, g, 0] = ox + s1x / cnt
+            centroids[i, g, 1] = oy + s1y / cnt
+            centroids[i, g, 2] = oz + s1z / cnt
+        for k in range(K):
+            a = pair_a[k]
+            b = pair_b[k]
+            dx = centroids[i, a, 0] - centroids[i, b, 0]
+            dy = centroids[i, a, 1] - centroids[i, b, 1]
+            dz = centroids[i, a, 2] - centroids[i, b, 2]
+            ell = np.sqrt(dx * dx + dy * dy + dz * dz) - pair_dist_mm[k]
+            F += pair_weight[k] * ell * ell
+        out[i] = F

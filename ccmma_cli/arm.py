@@ -1,0 +1,288 @@
+"""The arm model: a serial chain of prismatic/revolute joints with Modified D-H parameters.
+
+MODEL.md §1-2. Joint j (1-based in names) has five nominal parameters in the fixed order
+``l d alpha beta theta`` (mm, mm, rad, rad, rad). An error table E of shape (J, 5) is added to
+the nominal table: actual = nominal + E.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ccmma_cli.errors import ConfigError
+
+FIELDS = ("l", "d", "alpha", "beta", "theta")
+FIELD_UNITS = {"l": "mm", "d": "mm", "alpha": "rad", "beta": "rad", "theta": "rad"}
+ANGLE_FIELDS = frozenset({"alpha", "beta", "theta"})
+JOINT_TYPES = ("prismatic", "revolute")
+ARM_FORMAT = "ccmma-arm"
+ARM_FORMAT_VERSION = 1
+
+_TOP_KEYS = {"format", "format_version", "name", "joints", "tool_mm", "description", "assumptions"}
+_JOINT_KEYS = {"type", "name", "l", "d", "alpha", "beta", "theta", "range", "range_deg"}
+
+
+def parameter_names(n_joints: int) -> tuple[str, ...]:
+    """Names of the 5J errors in flat order: l1 d1 alpha1 beta1 theta1 l2 ..."""
+    return tuple(f"{f}{j + 1}" for j in range(n_joints) for f in FIELDS)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=np.float64, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class ArmModel:
+    """A nominal arm. Arrays are read-only; readings are mm (prismatic) or rad (revolute)."""
+
+    name: str
+    joint_types: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    nominal: np.ndarray          # (J, 5): l_mm d_mm alpha_rad beta_rad theta_rad
+    ranges: np.ndarray           # (J, 2): reading range, mm or rad
+    tool_mm: np.ndarray          # (3,): probe tip in the last frame
+    description: str = ""
+    assumptions: tuple[str, ...] = ()
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "nominal", _readonly(self.nominal))
+        object.__setattr__(self, "ranges", _readonly(self.ranges))
+        object.__setattr__(self, "tool_mm", _readonly(self.tool_mm))
+        J = len(self.joint_types)
+        if self.nominal.shape != (J, 5) or self.ranges.shape != (J, 2) or self.tool_mm.shape != (3,):
+            raise ConfigError("inconsistent arm arrays", path=self.source or self.name)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_types)
+
+    @property
+    def revolute(self) -> np.ndarray:
+        """(J,) bool: True for revolute joints."""
+        return np.array([t == "revolute" for t in self.joint_types], dtype=bool)
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return parameter_names(self.n_joints)
+
+    @property
+    def reading_units(self) -> tuple[str, ...]:
+        return tuple("rad" if t == "revolute" else "mm" for t in self.joint_types)
+
+    @property
+    def reach_mm(self) -> float:
+        """Characteristic length: the sum of link lengths, offsets and the tool (>= 1 mm).
+
+        Used to scale angle columns of the Jacobian so that one unit of every column is about
+        one mm of probe motion (MODEL.md §5)."""
+        reach = float(np.sum(np.hypot(self.nominal[:, 0], self.nominal[:, 1]))
+                      + np.linalg.norm(self.tool_mm))
+        return max(reach, 1.0)
+
+    def to_dict(self) -> dict:
+        """The arm as the YAML mapping it was read from (plain Python types)."""
+        joints = []
+        for j in range(self.n_joints):
+            entry: dict = {"type": self.joint_types[j], "name": self.joint_names[j]}
+            entry.update({f: float(self.nominal[j, k]) for k, f in enumerate(FIELDS)})
+            entry["range"] = [float(self.ranges[j, 0]), float(self.ranges[j, 1])]
+            joints.append(entry)
+        out = {"format": ARM_FORMAT, "format_version": ARM_FORMAT_VERSION, "name": self.name,
+               "joints": joints, "tool_mm": [float(v) for v in self.tool_mm]}
+        if self.description:
+            out["description"] = self.description
+        if self.assumptions:
+            out["assumptions"] = list(self.assumptions)
+        return out
+
+
+def _number(value, path, field) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"expected a number, found {value!r}", path=path, field=field,
+                          fix="write a plain number (mm or rad)")
+    v = float(value)
+    if not np.isfinite(v):
+        raise ConfigError(f"expected a finite number, found {value!r}", path=path, field=field)
+    return v
+
+
+def _pair(value, path, field) -> tuple[float, float]:
+    if not isinstance(value, list | tuple) or len(value) != 2:
+        raise ConfigError(f"expected a list of two numbers [low, high], found {value!r}",
+                          path=path, field=field)
+    lo, hi = (_number(v, path, field) for v in value)
+    if not lo < hi:
+        raise ConfigError(f"expected low < high, found [{lo}, {hi}]", path=path, field=field)
+    return lo, hi
+
+
+def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
+    """Build an ArmModel from a parsed `ccmma-arm` v1 mapping; unknown keys are errors."""
+    path = source
+    if not isinstance(doc, dict):
+        raise ConfigError("expected a YAML mapping at the top level", path=path,
+                          fix="start the file with 'format: ccmma-arm'")
+    unknown = sorted(set(map(str, doc)) - _TOP_KEYS)
+    if unknown:
+        raise ConfigError(f"unknown key(s) {unknown}; allowed: {sorted(_TOP_KEYS)}", path=path,
+                          field=unknown[0], fix="remove or rename the key")
+    if doc.get("format") != ARM_FORMAT:
+        raise ConfigError(f"expected format '{ARM_FORMAT}', found {doc.get('format')!r}",
+                          path=path, field="format", fix="is this an arm config?")
+    if doc.get("format_version") != ARM_FORMAT_VERSION:
+        raise ConfigError(f"expected format_version {ARM_FORMAT_VERSION}, found "
+                          f"{doc.get('format_version')!r}", path=path, field="format_version",
+                          fix="this ccmma reads version 1 arm configs")
+    name = doc.get("name")
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError("expected a non-empty string", path=path, field="name")
+    joints = doc.get("joints")
+    if not isinstance(joints, list) or not joints:
+        raise ConfigError("expected a non-empty list of joints", path=path, field="joints")
+    types, names, nominal, ranges = [], [], [], []
+    for j, jd in enumerate(joints):
+        where = f"joints[{j}]"
+        if not isinstance(jd, dict):
+            raise ConfigError("expected a mapping", path=path, field=where)
+        unknown = sorted(set(map(str, jd)) - _JOINT_KEYS)
+        if unknown:
+            raise ConfigError(f"unknown key(s) {unknown}; allowed: {sorted(_JOINT_KEYS)}",
+                              path=path, field=f"{where}.{unknown[0]}", fix="remove or rename the key")
+        jtype = jd.get("type")
+        if jtype not in JOINT_TYPES:
+            raise ConfigError(f"expected 'prismatic' or 'revolute', found {jtype!r}", path=path,
+                              field=f"{where}.type")
+        types.append(jtype)
+        jname = jd.get("name", f"q{j + 1}")
+        if not isinstance(jname, str) or not jname:
+            raise ConfigError("expected a non-empty string", path=path, field=f"{where}.name")
+        names.append(jname)
+        nominal.append([_number(jd.get(f, 0.0), path, f"{where}.{f}") for f in FIELDS])
+        if "range" in jd and "range_deg" in jd:
+            raise ConfigError("give either 'range' or 'range_deg', not both", path=path,
+                              field=f"{where}.range")
+        if "range_deg" in jd:
+            if jtype != "revolute":
+                raise ConfigError("range_deg is for revolute joints; a prismatic range is in mm",
+                                  path=path, field=f"{where}.range_deg", fix="use 'range: [lo, hi]'")
+            lo, hi = _pair(jd["range_deg"], path, f"{where}.range_deg")
+            ranges.append([np.deg2rad(lo), np.deg2rad(hi)])
+        elif "range" in jd:
+            ranges.append(list(_pair(jd["range"], path, f"{where}.range")))
+        else:
+            raise ConfigError("missing the reading range", path=path, field=f"{where}.range",
+                              fix="add 'range: [lo, hi]' (mm or rad) or 'range_deg' for a revolute joint")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"joint names must be unique, found {names}", path=path, field="joints")
+    tool = doc.get("tool_mm", [0.0, 0.0, 0.0])
+    if not isinstance(tool, list | tuple) or len(tool) != 3:
+        raise ConfigError(f"expected three numbers [x, y, z] in mm, found {tool!r}", path=path,
+                          field="tool_mm")
+    tool = [_number(v, path, "tool_mm") for v in tool]
+    desc = doc.get("description", "")
+    if not isinstance(desc, str):
+        raise ConfigError("expected a string", path=path, field="description")
+    assumptions = doc.get("assumptions", [])
+    if not isinstance(assumptions, list) or not all(isinstance(a, str) for a in assumptions):
+        raise ConfigError("expected a list of strings", path=path, field="assumptions")
+    return ArmModel(name=name, joint_types=tuple(types), joint_names=tuple(names),
+                    nominal=np.array(nominal), ranges=np.array(ranges), tool_mm=np.array(tool),
+                    description=desc, assumptions=tuple(assumptions), source=source)
+
+
+def config_dirs() -> list[Path]:
+    """Where `--arm NAME` is looked up: $CCMMA_CONFIG_DIR, ./configs, then the bundled configs/."""
+    dirs = []
+    env = os.environ.get("CCMMA_CONFIG_DIR")
+    if env:
+        dirs.append(Path(env))
+    dirs.append(Path.cwd() / "configs")
+    dirs.append(Path(__file__).resolve().parent.parent / "configs")
+    seen, out = set(), []
+    for d in dirs:
+        key = str(d.resolve()) if d.exists() else str(d)
+        if key not in seen:
+            seen.add(key)
+            out.append(d)
+    return out
+
+
+def resolve_config(name_or_path: str | os.PathLike, kind: str = "arm") -> Path:
+    """A config path, or the name of a config in one of `config_dirs()` (with or without .yaml)."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    if os.sep in str(name_or_path) and not p.exists():
+        raise ConfigError(f"no such {kind} config file", path=p,
+                          fix="give an existing path or the name of a config in configs/")
+    stem = p.name if p.suffix not in (".yaml", ".yml") else p.stem
+    for d in config_dirs():
+        for cand in (d / f"{stem}.yaml", d / f"{stem}.yml"):
+            if cand.is_file():
+                return cand
+    known = sorted({c.stem for d in config_dirs() if d.is_dir() for c in d.glob("*.y*ml")})
+    raise ConfigError(f"no {kind} config named '{name_or_path}' (looked in "
+                      f"{', '.join(str(d) for d in config_dirs())})", path=name_or_path,
+                      fix=f"give a path to a YAML file or one of: {', '.join(known) or 'none found'}")
+
+
+def load_yaml(path: Path, error=ConfigError):
+    """Safe-load a YAML file, turning every failure into `error` with the file named."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"cannot read the file ({exc.__class__.__name__}: {exc})", path=path) from exc
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise error(f"not valid YAML ({str(exc).splitlines()[0]})", path=path,
+                    fix="check the indentation and quoting near the line named") from exc
+
+
+def load_arm(name_or_path: str | os.PathLike) -> ArmModel:
+    """Read an arm config (`ccmma-arm` v1) by path or by name in configs/."""
+    path = resolve_config(name_or_path, "arm")
+    return arm_from_dict(load_yaml(path), source=str(path))
+
+
+def errors_from_dict(doc, n_joints: int, source: str = "<errors>") -> np.ndarray:
+    """An error table from YAML: a list of J mappings with keys `l d alpha beta theta`
+    (missing keys are 0), or a mapping with an `errors:` key holding that list."""
+    if isinstance(doc, dict) and "errors" in doc:
+        doc = doc["errors"]
+    if not isinstance(doc, list) or len(doc) != n_joints:
+        raise ConfigError(f"expected a list of {n_joints} mappings (one per joint) with keys "
+                          f"{' '.join(FIELDS)}", path=source, field="errors")
+    table = np.zeros((n_joints, 5))
+    for j, row in enumerate(doc):
+        if not isinstance(row, dict):
+            raise ConfigError("expected a mapping", path=source, field=f"errors[{j}]")
+        unknown = sorted(set(map(str, row)) - set(FIELDS))
+        if unknown:
+            raise ConfigError(f"unknown key(s) {unknown}; allowed: {list(FIELDS)}", path=source,
+                              field=f"errors[{j}].{unknown[0]}")
+        for k, f in enumerate(FIELDS):
+            table[j, k] = _number(row.get(f, 0.0), source, f"errors[{j}].{f}")
+    return table
+
+
+def errors_to_list(table: np.ndarray) -> list[dict]:
+    """An error table as one plain-float mapping per joint (for YAML)."""
+    return [{f: float(table[j, k]) for k, f in enumerate(FIELDS)} for j in range(table.shape[0])]
+
+
+# MODEL.md §2, the paper's Table 2: a realistic set of true errors for the paper's arm.
+PAPER_TABLE2 = np.array([
+    [0.0231, 0.0, 0.0, 0.0, 0.0],
+    [0.1623, 0.023743, 0.003054, 0.001032, -0.002481],
+    [-0.0037, 0.131200, 0.001529, -0.000021, -0.000232],
+    [0.3299, 0.014059, 0.000133, -0.000735, 0.001801],
+])

@@ -1,0 +1,258 @@
+"""The command line: the only module that imports typer and rich. Commands parse options,
+call the library and render; library errors (CcmmaError) become one paragraph and exit 2."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from ccmma_cli import __version__
+from ccmma_cli.errors import CcmmaError, ConfigError
+
+app = typer.Typer(no_args_is_help=True, add_completion=False, rich_markup_mode=None,
+                  pretty_exceptions_show_locals=False,
+                  help="Calibrate articulated-arm coordinate measuring machines (MDH, distance error "
+                       "model, GSAA + Levenberg-Marquardt).")
+out = Console(highlight=False, soft_wrap=True)
+err = Console(stderr=True, highlight=False)
+_state = {"debug": False}
+
+
+@contextlib.contextmanager
+def _edge():
+    """Turn library errors into one paragraph and exit 2 (a traceback only with --debug)."""
+    try:
+        yield
+    except CcmmaError as exc:
+        if _state["debug"]:
+            raise
+        err.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False)
+        raise typer.Exit(exc.exit_code) from None
+    except KeyboardInterrupt:
+        if _state["debug"]:
+            raise
+        err.print("interrupted: nothing was written")
+        raise typer.Exit(130) from None
+
+
+def _version(value: bool):
+    if value:
+        out.print(f"ccmma {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _main(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks for errors.")] = False,
+):
+    _state["debug"] = debug or bool(os.environ.get("CCMMA_DEBUG"))
+
+
+def _arm(name_or_path: str):
+    from ccmma_cli.arm import load_arm
+    return load_arm(name_or_path)
+
+
+def _print_json(obj) -> None:
+    from ccmma_cli.result import plain
+    sys.stdout.write(json.dumps(plain(obj), indent=2, allow_nan=True) + "\n")
+
+
+def _fmt(v: float, digits: int = 4) -> str:
+    return "-" if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
+
+
+# ------------------------------------------------------------------------------------ simulate
+
+@app.command()
+def simulate(
+    output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write (.h5).")],
+    arm: Annotated[str, typer.Option(help="Arm config: a path or a name in configs/.")] = "ccmma-4dof",
+    errors: Annotated[str, typer.Option(help="True errors: paper (MODEL.md Table 2), zero, random, "
+                                             "or a YAML file.")] = "paper",
+    error_scale: Annotated[float, typer.Option(help="Scale of --errors random.")] = 1.0,
+    seed: Annotated[int, typer.Option(help="Seed of the one random generator.")] = 0,
+    poses_per_hole: Annotated[int, typer.Option(min=3, help="Samples per hole.")] = 50,
+    holes: Annotated[int, typer.Option(min=2, help="Holes on the board.")] = 10,
+    pitch_mm: Annotated[float, typer.Option(min=1e-6, help="Hole pitch, mm.")] = 100.0,
+    placement: Annotated[list[str] | None, typer.Option(
+        help="Board placement X,Y,Z,YAW_DEG[,RISE_DEG]: hole 0 in mm in the base frame, the heading "
+             "of the board's x axis and its rise. Repeat for several placements.")] = None,
+    revolute_noise_rad: Annotated[float, typer.Option(min=0, help="Encoder noise, revolute.")] = 1.5e-5,
+    prismatic_noise_mm: Annotated[float, typer.Option(min=0, help="Encoder noise, prismatic.")] = 0.005,
+    seating_noise_mm: Annotated[float, typer.Option(min=0, help="Needle seating noise per axis.")] = 0.015,
+    outliers: Annotated[float, typer.Option(min=0, max=0.5, help="Fraction of slipped-needle samples.")] = 0.0,
+    angle_unit: Annotated[str, typer.Option(help="Unit of revolute columns in the file: rad or deg.")] = "rad",
+    force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
+):
+    """Simulate a calibration session (writes /truth) by inverse kinematics of a true arm."""
+    with _edge():
+        from ccmma_cli.atomic import check_writable
+        from ccmma_cli.session import write_session
+        from ccmma_cli.simulate import NoiseModel, Placement, error_table, simulate_session
+        if angle_unit not in ("rad", "deg"):
+            raise typer.BadParameter("expected rad or deg", param_hint="--angle-unit")
+        check_writable(output, force)
+        model = _arm(arm)
+        rng = np.random.default_rng(seed)
+        table = error_table(errors, model, rng, scale=error_scale)
+        places = [Placement.parse(p) for p in (placement or ["700,-450,0,90"])]
+        noise = NoiseModel(revolute_rad=revolute_noise_rad, prismatic_mm=prismatic_noise_mm,
+                           seating_mm=seating_noise_mm, outlier_fraction=outliers)
+        session, truth = simulate_session(model, table, places, n_holes=holes, pitch_mm=pitch_mm,
+                                          poses_per_hole=poses_per_hole, noise=noise, seed=seed,
+                                          angle_unit=angle_unit)
+        write_session(output, session, truth, force=force, angle_unit=angle_unit)
+        err.print(f"wrote {output}: {session.n_samples} samples, {len(places)} placement(s), "
+                  f"{holes} holes, arm {model.name}, errors '{errors}'")
+
+
+# ------------------------------------------------------------------------------------ inspect
+
+@app.command()
+def inspect(
+    session: Annotated[Path, typer.Argument(help="Session file (.h5).")],
+    arm: Annotated[str | None, typer.Option(help="Arm config for joint names (default: the "
+                                                 "session's arm, if found).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
+):
+    """Summarise a session file: arm, samples per hole and placement, joint ranges, units."""
+    with _edge():
+        from ccmma_cli.session import describe_session, read_session
+        s = read_session(session)
+        model = None
+        try:
+            model = _arm(arm or s.arm_name)
+        except ConfigError:
+            if arm:
+                raise
+        info = describe_session(s, model)
+        if as_json:
+            _print_json(info)
+            return
+        out.print(f"[bold]{session}[/]  arm [bold]{info['arm']}[/]  created {info.get('created') or '-'}")
+        out.print(f"{info['n_samples']} samples, {info['n_joints']} joints, board {info['n_holes']} holes "
+                  f"at {info['pitch_mm']:g} mm{' (certified positions)' if info['board_positions_certified'] else ''}; "
+                  f"/truth {'present (simulated)' if info['has_truth'] else 'absent'}")
+        t = Table(title="samples per hole")
+        t.add_column("placement")
+        t.add_column("samples", justify="right")
+        t.add_column("holes (samples)")
+        for p in info["placements"]:
+            t.add_row(str(p["placement"]), str(p["n_samples"]),
+                      " ".join(f"{h['hole']}:{h['n_samples']}" for h in p["holes"]))
+        out.print(t)
+        t = Table(title="joint readings covered")
+        for c in ("joint", "name", "unit in file", "min", "max"):
+            t.add_column(c, justify="right" if c in ("min", "max") else "left")
+        for r in info["joint_ranges"]:
+            if "min_deg" in r:
+                lo, hi = f"{r['min_deg']:.2f} deg", f"{r['max_deg']:.2f} deg"
+            else:
+                lo, hi = f"{r['min']:.3f} mm", f"{r['max']:.3f} mm"
+            t.add_row(str(r["column"]), r["name"], r["stored_unit"], lo, hi)
+        out.print(t)
+        for w in info.get("arm_warnings", []):
+            err.print(f"warning: {w}")
+
+
+# ------------------------------------------------------------------------------------ calibrate
+
+def _progress_callback(progress: Progress, task) -> callable:
+    def report(solver):
+        progress.update(task, completed=solver.nit,
+                        description=f"GSAA  best F {solver.best_F:.5g}  t {solver.temperature:.3g}")
+    return report
+
+
+def _render_calibration(doc: dict, yaml_path: Path, h5_path: Path) -> None:
+    st = doc["stats"]
+    t = Table(title="errors, mm (MODEL.md §6; the paper's Figures 7 and 8)")
+    for c in ("", "position before", "position after", "length before", "length after"):
+        t.add_column(c, justify="right")
+    for key in ("max", "mean", "std"):
+        t.add_row(key, *(_fmt(st[stage][kind][key]) for kind in ("position", "length")
+                         for stage in ("before", "after")))
+    t.add_row("count", *(str(st[stage][kind]["count"]) for kind in ("position", "length")
+                         for stage in ("before", "after")))
+    out.print(t)
+    imp = st["improvement"]
+    out.print(f"improvement: mean position error {imp['position_mean']:.2f}x, "
+              f"max length error {imp['length_max']:.2f}x")
+    t = Table(title=f"identified errors (rank {doc['rank']}, condition number {doc['condition_number']:.3g})")
+    for c in ("parameter", "error", "uncertainty (1 sigma)", "unit"):
+        t.add_column(c, justify="left" if c in ("parameter", "unit") else "right")
+    for j, row in enumerate(doc["errors"]):
+        for f, value in row.items():
+            name = f"{f}{j + 1}"
+            if name in doc["uncertainty"]:
+                t.add_row(name, f"{value:+.6f}", f"{doc['uncertainty'][name]:.6f}", doc["units"][f])
+    out.print(t)
+    t = Table(title="fixed at zero error (not identifiable from this session)")
+    t.add_column("parameter")
+    t.add_column("reason")
+    for name in doc["fixed"]:
+        t.add_row(name, doc["fixed_reasons"][name])
+    out.print(t)
+    o = doc["optimizer"]
+    pol = "-" if o["objective_polish"] is None else f"{o['objective_polish']:.6g}"
+    out.print(f"objective F: start {o['objective_start']:.6g}, after GSAA {o['objective_gsaa']:.6g} "
+              f"({o['gsaa']['generations']} generations, {o['gsaa']['evaluations']} evaluations), "
+              f"after polish {pol}; seed {o['seed']}")
+    for note in o["notes"]:
+        out.print(f"note: {note}")
+    err.print(f"wrote {yaml_path} and {h5_path}")
+
+
+@app.command()
+def calibrate(
+    session: Annotated[Path, typer.Argument(help="Session file (.h5).")],
+    arm: Annotated[str | None, typer.Option(help="Arm config (default: the session's arm in configs/).")] = None,
+    config: Annotated[str | None, typer.Option(help="Optimizer config (default: configs/gsaa.yaml).")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the GSAA's random generator.")] = 0,
+    output: Annotated[str | None, typer.Option("-o", "--output", help="Output NAME: writes NAME.yaml and "
+                                               "NAME.h5 (default: the session's stem + .calib).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the result document as JSON.")] = False,
+    force: Annotated[bool, typer.Option(help="Overwrite existing outputs.")] = False,
+    no_polish: Annotated[bool, typer.Option("--no-polish", help="GSAA alone, no LM polish.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+):
+    """Identify the arm's parameter errors from a session (GSAA, then Levenberg-Marquardt)."""
+    with _edge():
+        from ccmma_cli.atomic import check_writable
+        from ccmma_cli.calibration import calibrate as run
+        from ccmma_cli.result import default_name, output_paths, write_calibration
+        from ccmma_cli.session import read_session, session_sha256
+        from ccmma_cli.settings import load_optimizer
+        name = output or default_name(session)
+        for p in output_paths(name):
+            check_writable(p, force)
+        s = read_session(session)
+        model = _arm(arm or s.arm_name)
+        cfg = load_optimizer(config)
+        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                      TimeElapsedColumn(), console=err, disable=quiet, transient=True) as progress:
+            task = progress.add_task("GSAA", total=cfg.gsaa.generations)
+            cal = run(model, s, cfg, seed=seed, do_polish=not no_polish,
+                      callback=_progress_callback(progress, task))
+        yaml_path, h5_path, doc = write_calibration(name, cal, s, session_sha256(session), force=force)
+        if as_json:
+            _print_json(doc)
+        else:
+            _render_calibration(doc, yaml_path, h5_path)
+
+
+def main() -> None:
+    app()

@@ -1,0 +1,193 @@
+"""Identifiability (MODEL.md §5): which errors a session can determine, and how well.
+
+The Jacobian of the residual vector is taken by central differences (one population kernel
+call for all 2*5J perturbed tables). Angle columns are divided by the arm's characteristic
+length so that one unit of every column is about one mm of probe motion.
+
+Rigid motions: a distance objective cannot see a rigid motion of one placement's points, but
+the vector residuals e_r = p_r - c turn with a rotation (their column is omega x e_r, as large
+as the current misfit; MODEL.md §5, "Caution"). So before ranking the columns we project out, per
+placement, the three directions omega x e_r. A parameter that only rotates or translates a
+placement then has a column of rounding size wherever it is evaluated, at the nominal model as
+well as at the solution, and the tolerance separates physics from noise instead of misfit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from ccmma_cli.arm import FIELDS
+from ccmma_cli.objective import Objective
+
+LENGTH_STEP_MM = 1e-3
+ANGLE_STEP_RAD = 1e-6
+
+
+def parameter_scales(objective: Objective) -> np.ndarray:
+    """(5J,) mm per unit of each parameter: 1 for l and d, the characteristic length for angles."""
+    L = objective.arm.reach_mm
+    per_joint = np.array([1.0 if f in ("l", "d") else L for f in FIELDS])
+    return np.tile(per_joint, objective.arm.n_joints)
+
+
+def steps(objective: Objective) -> np.ndarray:
+    per_joint = np.array([LENGTH_STEP_MM if f in ("l", "d") else ANGLE_STEP_RAD for f in FIELDS])
+    return np.tile(per_joint, objective.arm.n_joints)
+
+
+def jacobian(objective: Objective, errors: np.ndarray, columns=None) -> np.ndarray:
+    """(m, n) central-difference Jacobian of the residuals at `errors` (5J,) for the listed
+    columns (default all 5J), in the parameters' own units (mm, rad)."""
+    errors = np.asarray(errors, dtype=np.float64).ravel()
+    cols = np.arange(errors.size) if columns is None else np.asarray(columns, dtype=np.int64)
+    h = steps(objective)[cols]
+    pop = np.repeat(errors[None, :], 2 * cols.size, axis=0)
+    pop[2 * np.arange(cols.size), cols] += h
+    pop[2 * np.arange(cols.size) + 1, cols] -= h
+    r = objective.residuals(pop)
+    return ((r[0::2] - r[1::2]) / (2 * h)[:, None]).T
+
+
+def position_jacobian_norms(objective: Objective, errors: np.ndarray) -> np.ndarray:
+    """(5J,) RMS probe motion (mm per unit) each parameter causes: zero means it does not move
+    the probe at all (e.g. a rotation about the tip when the tool offset is zero)."""
+    errors = np.asarray(errors, dtype=np.float64).ravel()
+    n = errors.size
+    h = steps(objective)
+    pop = np.repeat(errors[None, :], 2 * n, axis=0)
+    pop[2 * np.arange(n), np.arange(n)] += h
+    pop[2 * np.arange(n) + 1, np.arange(n)] -= h
+    pos = objective.positions(pop)
+    dp = (pos[0::2] - pos[1::2]) / (2 * h)[:, None, None]
+    return np.sqrt(np.mean(np.sum(dp ** 2, axis=2), axis=1))
+
+
+def rotation_nuisance(objective: Objective, errors: np.ndarray) -> np.ndarray:
+    """(m, 3 * placements) columns omega x e_r: how a rigid rotation of each placement's
+    points changes the residuals (length residuals do not change)."""
+    d = objective.design
+    r = objective.residuals(np.asarray(errors, dtype=np.float64).ravel()[None, :])[0]
+    N = objective.n_samples
+    e = r[: 3 * N].reshape(N, 3)
+    placement_of_sample = d.group_placement[d.labels]
+    places = np.unique(d.group_placement)
+    cols = np.zeros((r.size, 3 * places.size))
+    for gi, g in enumerate(places):
+        mask = placement_of_sample == g
+        for k in range(3):
+            axis = np.zeros(3)
+            axis[k] = 1.0
+            c = np.zeros((N, 3))
+            c[mask] = np.cross(axis, e[mask])
+            cols[: 3 * N, 3 * gi + k] = c.ravel()
+    return cols
+
+
+def project_rigid(J: np.ndarray, nuisance: np.ndarray) -> np.ndarray:
+    """J minus its component in the span of the nuisance columns."""
+    if nuisance.size == 0:
+        return J
+    U, s, _ = np.linalg.svd(nuisance, full_matrices=False)
+    keep = s > 1e-12 * max(s.max(initial=0.0), 1e-300)
+    U = U[:, keep]
+    return J - U @ (U.T @ J)
+
+
+@dataclass(frozen=True, eq=False)
+class Identifiability:
+    """The result of the rank analysis at one parameter vector."""
+
+    names: tuple[str, ...]           # all 5J parameter names
+    identified: tuple[str, ...]      # in parameter order (`strength` keeps the pivot order)
+    fixed: tuple[str, ...]
+    reasons: dict                    # fixed name -> reason (str)
+    free_index: np.ndarray           # (n_free,) indices into the 5J vector, ascending
+    rank: int
+    condition_number: float          # of the scaled, rigid-projected identified columns
+    tolerance: float
+    strength: dict                   # name -> |R_kk| / |R_00| from the pivoted QR (1 = strongest)
+
+    def to_dict(self) -> dict:
+        return {"identified": list(self.identified), "fixed": list(self.fixed),
+                "reasons": {k: self.reasons[k] for k in self.fixed}, "rank": self.rank,
+                "condition_number": float(self.condition_number), "tolerance": float(self.tolerance),
+                "strength": {k: float(v) for k, v in self.strength.items()}}
+
+
+def analyse(objective: Objective, errors, tolerance: float, exclude=()) -> Identifiability:
+    """Rank the 5J errors at `errors` by a pivoted QR of the scaled, rigid-projected Jacobian.
+
+    Columns whose pivot |R_kk| falls below tolerance * |R_00| are fixed at zero error, each with
+    a reason; `exclude` names parameters fixed beforehand (reason: 'fixed by request')."""
+    errors = np.asarray(errors, dtype=np.float64).ravel()
+    names = objective.arm.parameter_names
+    scale = parameter_scales(objective)
+    J_raw = jacobian(objective, errors) / scale
+    J = project_rigid(J_raw, rotation_nuisance(objective, errors))
+    excluded = [names.index(x) for x in exclude]
+    cand = np.array([k for k in range(len(names)) if k not in excluded], dtype=np.int64)
+    _, R, piv = scipy.linalg.qr(J[:, cand], mode="economic", pivoting=True)
+    diag = np.abs(np.diag(R))
+    ref = diag[0] if diag.size and diag[0] > 0 else 1.0
+    rel = diag / ref
+    rank = int(np.sum(rel > tolerance))
+    order = cand[piv]
+    strength = {names[order[i]]: float(rel[i]) for i in range(order.size)}
+    free = np.sort(order[:rank])
+    fixed = [names[k] for k in order[rank:]] + [names[k] for k in excluded]
+    col_norm = np.linalg.norm(J, axis=0) / ref
+    raw_norm = np.linalg.norm(J_raw, axis=0) / ref
+    move = position_jacobian_norms(objective, errors) / scale
+    move_ref = max(float(move.max()), 1e-300)
+    reasons = {}
+    for k in order[rank:]:
+        name = names[k]
+        if move[k] <= 1e-9 * move_ref:
+            reasons[name] = "does not move the probe tip (a rotation about the tip; is the tool offset zero?)"
+        elif raw_norm[k] <= 1e-7:
+            reasons[name] = "moves every point of a placement by the same translation; distances cannot see it"
+        elif col_norm[k] <= 1e-7:
+            reasons[name] = ("turns every point of a placement as one rigid body; distances within a "
+                             "placement cannot see it")
+        else:
+            coef, *_ = np.linalg.lstsq(J[:, free], J[:, k], rcond=None)
+            contrib = np.abs(coef) * np.linalg.norm(J[:, free], axis=0)
+            top = [names[free[i]] for i in np.argsort(contrib)[::-1][:3] if contrib[i] > 0.05 * col_norm[k]]
+            if strength[name] <= 1e-8:
+                reasons[name] = ("no effect of its own: its column is a combination of "
+                                 f"{', '.join(top) or 'the identified ones'} (to rounding)")
+            else:
+                dep = f"; nearly a combination of {', '.join(top)}" if top else ""
+                reasons[name] = (f"too weak in this session: its independent part is {strength[name]:.1e} of "
+                                 f"the strongest column, below the tolerance {tolerance:g}{dep}")
+    for name in (names[k] for k in excluded):
+        reasons[name] = "fixed by request"
+    if rank:
+        s = np.linalg.svd(J[:, free], compute_uv=False)
+        cond = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+    else:
+        cond = float("nan")
+    by_name = names.index
+    return Identifiability(names=names, identified=tuple(sorted((names[k] for k in order[:rank]), key=by_name)),
+                           fixed=tuple(sorted(fixed, key=by_name)), reasons=reasons, free_index=free, rank=rank,
+                           condition_number=cond, tolerance=float(tolerance), strength=strength)
+
+
+def uncertainty(objective: Objective, errors, free_index, objective_value: float):
+    """Gauss-Newton standard uncertainties of the free parameters (their own units) and the
+    degrees of freedom used: s^2 (J^T J)^-1 with s^2 = F / (m - n - 3G), where the 3G removes
+    the centroids estimated from the data (one per hole group) and J is rigid-projected."""
+    errors = np.asarray(errors, dtype=np.float64).ravel()
+    J = jacobian(objective, errors, free_index)
+    J = project_rigid(J, rotation_nuisance(objective, errors))
+    m, n = J.shape
+    dof = m - n - 3 * objective.design.n_groups
+    if dof <= 0:
+        return np.full(n, np.nan), dof, np.full((n, n), np.nan)
+    s2 = objective_value / dof
+    JtJ = J.T @ J
+    cov = s2 * np.linalg.pinv(JtJ)
+    return np.sqrt(np.clip(np.diag(cov), 0.0, None)), dof, cov

@@ -1,0 +1,216 @@
+"""The calibration result (FORMATS.md `ccmma-calibration` v1): the only reader/writer of
+calibration YAML and HDF5 files.
+
+`NAME.yaml` is for people and version control; `NAME.h5` holds the same document (as YAML text
+in the root attribute `document_yaml`, and its main numbers as datasets) plus the arrays:
+per-sample positions and errors, per-pair length errors, the convergence history. Everything
+that depends on the run rather than the data (time, command line, thread count, wall times) is
+under the `run` key, so two calibrations of the same session with the same seed have identical
+documents apart from `run`.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import yaml
+
+from ccmma_cli import __version__
+from ccmma_cli.arm import FIELDS, errors_to_list
+from ccmma_cli.atomic import atomic_output, check_writable
+from ccmma_cli.calibration import Calibration
+from ccmma_cli.errors import CalibrationError
+from ccmma_cli.session import Session
+
+CALIBRATION_FORMAT = "ccmma-calibration"
+CALIBRATION_FORMAT_VERSION = 1
+
+
+def plain(obj):
+    """numpy scalars/arrays and tuples -> plain Python for YAML/JSON."""
+    if isinstance(obj, dict):
+        return {str(k): plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return plain(obj.tolist())
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    return obj
+
+
+def output_paths(name: str | os.PathLike) -> tuple[Path, Path]:
+    """`-o NAME` -> (NAME.yaml, NAME.h5); a trailing .yaml/.h5 on NAME is dropped."""
+    base = str(name)
+    for suffix in (".yaml", ".yml", ".h5"):
+        if base.endswith(suffix):
+            base = base[: -len(suffix)]
+    return Path(base + ".yaml"), Path(base + ".h5")
+
+
+def default_name(session_path: str | os.PathLike) -> str:
+    """The session's stem + '.calib', in the current folder (the session's folder may be read-only)."""
+    return Path(session_path).stem + ".calib"
+
+
+def _library_versions() -> dict:
+    import numba
+    import scipy
+    return {"ccmma": __version__, "numpy": np.__version__, "numba": numba.__version__,
+            "scipy": scipy.__version__, "h5py": h5py.__version__, "python": platform.python_version()}
+
+
+def build_document(cal: Calibration, session: Session, session_sha256: str) -> dict:
+    """The calibration document as plain Python types (what NAME.yaml holds)."""
+    ident = cal.identifiability
+    names = cal.arm.parameter_names
+    g = cal.gsaa
+    doc = {
+        "format": CALIBRATION_FORMAT,
+        "format_version": CALIBRATION_FORMAT_VERSION,
+        "arm": cal.arm.name,
+        "units": {f: ("mm" if f in ("l", "d") else "rad") for f in FIELDS},
+        "errors": errors_to_list(cal.errors),
+        "identified": list(ident.identified),
+        "fixed": list(ident.fixed),
+        "fixed_reasons": {k: ident.reasons[k] for k in ident.fixed},
+        "rank": ident.rank,
+        "condition_number": ident.condition_number,
+        "uncertainty": {k: cal.uncertainty[k] for k in names if k in cal.uncertainty},
+        "degrees_of_freedom": cal.dof,
+        "stats": {"before": cal.before.to_dict(), "after": cal.after.to_dict(),
+                  "improvement": cal.improvement},
+        "optimizer": {
+            "seed": cal.seed,
+            "objective_start": cal.objective_start,
+            "objective_gsaa": cal.objective_gsaa,
+            "objective_polish": cal.objective_polish,
+            "objective_final": cal.objective_final,
+            "gsaa": {"generations": g.nit, "evaluations": g.nfev, "message": g.message},
+            "polish": None if cal.polish is None else {
+                "evaluations": cal.polish.nfev, "jacobians": cal.polish.njev, "message": cal.polish.message},
+            "identified_at_start": list(cal.identifiability_start.identified),
+            "search_box": {names[k]: [float(lo), float(hi)] for k, lo, hi in
+                           zip(cal.identifiability_start.free_index, cal.lower, cal.upper, strict=True)},
+            "notes": list(cal.notes),
+        },
+        "session": {
+            "path": str(Path(session.source).resolve()) if session.source else "",
+            "sha256": session_sha256,
+            "samples": session.n_samples,
+            "placements": int(np.unique(session.placement).size),
+            "holes": int(np.unique(np.stack([session.placement, session.hole], 1), axis=0).shape[0]),
+            "hole_pairs": int(cal.after.length.count),
+        },
+        "arm_config": cal.arm.to_dict(),
+        "optimizer_config": cal.config.to_dict(),
+        "versions": _library_versions(),
+    }
+    return plain(doc)
+
+
+def run_record(cal: Calibration, command: list[str] | None = None) -> dict:
+    import numba
+    return plain({
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "command": " ".join(command if command is not None else sys.argv),
+        "threads": int(numba.get_num_threads()),
+        "wall_s": {"total": cal.wall_s, "gsaa": cal.gsaa.wall_s,
+                   "polish": None if cal.polish is None else cal.polish.wall_s},
+    })
+
+
+def _write_h5(path: Path, doc_yaml: str, cal: Calibration) -> None:
+    with h5py.File(path, "w") as f:
+        f.attrs["format"] = CALIBRATION_FORMAT
+        f.attrs["format_version"] = CALIBRATION_FORMAT_VERSION
+        f.attrs["arm"] = cal.arm.name
+        f.attrs["document_yaml"] = doc_yaml
+        f["errors"] = cal.errors
+        f["errors"].attrs["columns"] = list(FIELDS)
+        f["identified"] = np.array(cal.identifiability.identified, dtype=h5py.string_dtype())
+        f["fixed"] = np.array(cal.identifiability.fixed, dtype=h5py.string_dtype())
+        f["uncertainty"] = np.array([cal.uncertainty[k] for k in cal.identifiability.identified])
+        for stage, st in (("before", cal.before), ("after", cal.after)):
+            grp = f.create_group(f"stats/{stage}")
+            grp["positions_mm"] = st.positions_mm
+            grp["position_errors_mm"] = st.position_errors_mm
+            grp["length_errors_mm"] = st.length_errors_mm
+            grp["centroids_mm"] = st.centroids_mm
+            for kind in ("position", "length"):
+                s = getattr(st, kind)
+                for k, v in s.to_dict().items():
+                    grp.attrs[f"{kind}_{k}"] = v
+        d = cal.design
+        f["pairs/group_a"] = d.pair_a
+        f["pairs/group_b"] = d.pair_b
+        f["pairs/distance_mm"] = d.pair_dist_mm
+        f["groups/placement"] = d.group_placement
+        f["groups/hole"] = d.group_hole
+        f["groups/count"] = d.group_count
+        h = f.create_group("history")
+        for k, v in cal.gsaa.history.items():
+            h[k] = np.asarray(v)
+
+
+def write_calibration(name: str | os.PathLike, cal: Calibration, session: Session, session_sha256: str,
+                      force: bool = False, command: list[str] | None = None) -> tuple[Path, Path, dict]:
+    """Write NAME.yaml and NAME.h5. Both are written to temporary files first and renamed only
+    when both are complete, so a failure leaves the previous outputs (or none)."""
+    yaml_path, h5_path = output_paths(name)
+    check_writable(yaml_path, force)
+    check_writable(h5_path, force)
+    doc = build_document(cal, session, session_sha256)
+    doc["run"] = run_record(cal, command)
+    text = yaml.safe_dump(doc, sort_keys=False, allow_unicode=True, width=100)
+    with atomic_output(h5_path, force) as tmp_h5, atomic_output(yaml_path, force) as tmp_yaml:
+        _write_h5(tmp_h5, text, cal)
+        tmp_yaml.write_text(text, encoding="utf-8")
+    return yaml_path, h5_path, doc
+
+
+def read_document(path: str | os.PathLike) -> dict:
+    """The calibration document from NAME.yaml or NAME.h5, checked for format and version."""
+    path = Path(path)
+    if not path.is_file():
+        raise CalibrationError("no such calibration file", path=path, fix="give a NAME.yaml or NAME.h5 "
+                               "written by 'ccmma calibrate'")
+    if path.suffix == ".h5":
+        try:
+            with h5py.File(path, "r") as f:
+                text = f.attrs.get("document_yaml")
+        except OSError as exc:
+            raise CalibrationError(f"not a readable HDF5 file ({exc})", path=path) from exc
+        if text is None:
+            raise CalibrationError("missing the root attribute 'document_yaml'", path=path,
+                                   field="/ attr document_yaml", fix="is this a ccmma calibration file?")
+        if isinstance(text, bytes):
+            text = text.decode("utf-8")
+    else:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise CalibrationError(f"cannot read the file ({exc})", path=path) from exc
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise CalibrationError(f"not valid YAML ({str(exc).splitlines()[0]})", path=path) from exc
+    if not isinstance(doc, dict) or doc.get("format") != CALIBRATION_FORMAT:
+        found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise CalibrationError(f"expected format '{CALIBRATION_FORMAT}', found {found!r}", path=path,
+                               field="format", fix="give a file written by 'ccmma calibrate'")
+    if doc.get("format_version") != CALIBRATION_FORMAT_VERSION:
+        raise CalibrationError(f"expected format_version 1, found {doc.get('format_version')!r}",
+                               path=path, field="format_version")
+    return doc
+

@@ -1,0 +1,710 @@
+"""Session: the angle log recorded at the calibration board (FORMATS.md `ccmma-session` v1).
+
+The only reader and writer of session HDF5 files. `read_session` never touches `/truth`: the
+calibration path cannot see it. `read_truth` exists for tests, benchmarks and `inspect`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ccmma_cli.atomic import atomic_output
+from ccmma_cli.errors import SessionError
+
+SESSION_FORMAT = "ccmma-session"
+SESSION_FORMAT_VERSION = 1
+
+UNITS = ("mm", "rad", "deg")          # allowed per-column entries of /readings attr units
+ANGLE_UNITS = ("rad", "deg")          # revolute columns
+MIN_SAMPLES_PER_HOLE = 3              # per (placement, hole) actually visited
+META_KEYS = ("operator", "instrument_serial", "notes")
+TRUTH_GROUP = "truth"
+
+
+@dataclass(frozen=True, eq=False)
+class Session:
+    """A calibration session in canonical units (mm for prismatic, rad for revolute columns)."""
+
+    arm_name: str
+    readings: np.ndarray            # (N, J) float64, mm / rad (deg columns already converted)
+    hole: np.ndarray                # (N,) int64, 0-based hole index
+    placement: np.ndarray           # (N,) int64, board placement index (all 0 when absent)
+    pitch_mm: float
+    n_holes: int
+    board_positions_mm: np.ndarray  # (n_holes, 3) hole positions in the board frame (resolved)
+    units: tuple[str, ...]          # per column, as stored in the file: mm, rad or deg
+    created: str = ""
+    time_s: np.ndarray | None = None
+    board_positions_certified: bool = False   # True when /board/positions_mm was in the file
+    meta: dict = field(default_factory=dict)  # operator, instrument_serial, notes (str)
+    has_truth: bool = False
+    source: str = ""
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.readings.shape[0])
+
+    @property
+    def n_joints(self) -> int:
+        return int(self.readings.shape[1])
+
+
+@dataclass(frozen=True, eq=False)
+class Truth:
+    """What a simulator knew: the true error table and how the data were made."""
+
+    errors: np.ndarray              # (J, 5)
+    attrs: dict = field(default_factory=dict)
+
+
+
+# --------------------------------------------------------------------------------------------
+# Small decoding helpers: everything that comes out of h5py is turned into plain Python here.
+# --------------------------------------------------------------------------------------------
+
+def _scalar(value):
+    """A 0-d array becomes its element; anything else is returned unchanged."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        return value[()]
+    return value
+
+
+def _to_str(value) -> str | None:
+    """str, numpy str_, bytes or numpy bytes_ (UTF-8) as str; None for anything else."""
+    value = _scalar(value)
+    if isinstance(value, bytes | np.bytes_):
+        try:
+            return bytes(value).decode("utf-8")
+        except UnicodeDecodeError:
+            return None
+    if isinstance(value, str):
+        return str(value)
+    return None
+
+
+def _to_str_list(value) -> list[str] | None:
+    """A 1-d array (or list) of str/bytes as a list of str; None for anything else."""
+    if isinstance(value, np.ndarray):
+        if value.ndim != 1:
+            return None
+        items = list(value)
+    elif isinstance(value, list | tuple):
+        items = list(value)
+    else:
+        return None
+    out = [_to_str(v) for v in items]
+    return None if any(v is None for v in out) else out
+
+
+def _to_int(value) -> int | None:
+    value = _scalar(value)
+    if isinstance(value, bool | np.bool_):
+        return None
+    if isinstance(value, int | np.integer):
+        return int(value)
+    return None
+
+
+def _to_float(value) -> float | None:
+    value = _scalar(value)
+    if isinstance(value, bool | np.bool_):
+        return None
+    if isinstance(value, int | float | np.integer | np.floating):
+        return float(value)
+    return None
+
+
+def _found(value) -> str:
+    """A short description of what was found, for messages."""
+    value = _scalar(value)
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape} and dtype {value.dtype}"
+    text = _to_str(value)
+    shown = repr(text) if text is not None else repr(value.item() if isinstance(value, np.generic) else value)
+    if len(shown) > 60:
+        shown = shown[:57] + "..."
+    return f"{shown} ({type(value).__name__})"
+
+
+def _to_python(value):
+    """An HDF5 attribute value as a plain Python value (str, int, float, bool or list)."""
+    value = _scalar(value)
+    text = _to_str(value)
+    if text is not None:
+        return text
+    if isinstance(value, np.ndarray):
+        return [_to_python(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+# --------------------------------------------------------------------------------------------
+# Reading
+# --------------------------------------------------------------------------------------------
+
+_FIX_RECORD = "Record or export the session again with ccmma (FORMATS.md, 'Session file (HDF5)')"
+_FIX_NOT_SESSION = ("Is this a ccmma session file? Sessions are written by ccmma; "
+                     "see FORMATS.md, 'Session file (HDF5)'")
+_FIX_CORRUPT = ("Check that the copy is complete (compare its size or SHA-256 with the original) "
+                "or export the session again")
+
+
+def _open_h5(path: str) -> h5py.File:
+    p = Path(path)
+    if not p.exists():
+        raise SessionError("the session file does not exist", path=path,
+                           fix="Check the path; a session is an .h5 file written by ccmma")
+    if not p.is_file():
+        raise SessionError("expected a session file, found a directory or a special file", path=path,
+                           fix="Give the path of the .h5 session file itself")
+    try:
+        return h5py.File(p, "r")
+    except OSError as exc:
+        raise SessionError(f"expected an HDF5 file, but it cannot be opened as one ({exc}); it is not "
+                           "HDF5, or it is truncated or corrupt", path=path, field="/",
+                           fix=_FIX_CORRUPT) from exc
+
+
+def _check_links(f: h5py.File, path: str, include_truth: bool) -> None:
+    """Refuse external links, soft links, user-defined links, external storage, virtual
+    datasets and shared (multiply hard-linked) objects anywhere in the file.
+
+    Works on link metadata first and opens an object only after its link has been found to be
+    an ordinary hard link, so nothing outside the file is ever touched. With
+    include_truth=False the `/truth` link itself is checked but nothing under it is opened."""
+    seen = {f["/"].id}
+
+    def walk(group: h5py.Group, prefix: str) -> None:
+        for name in group:
+            full = f"{prefix}{name}"
+            try:
+                link = group.get(name, getlink=True)
+            except TypeError:   # h5py: unknown (user-defined) link class
+                link = None
+            if isinstance(link, h5py.ExternalLink):
+                raise SessionError(
+                    f"expected only ordinary links inside the file, found an external link to "
+                    f"'{link.filename}:{link.path}'", path=path, field=full,
+                    fix="A session must be self-contained: copy the data into the file and remove the link")
+            if isinstance(link, h5py.SoftLink):
+                raise SessionError(
+                    f"expected only ordinary links inside the file, found a soft link to '{link.path}'",
+                    path=path, field=full,
+                    fix="A session must not alias other paths: store the data itself under this name")
+            if not isinstance(link, h5py.HardLink):
+                raise SessionError("expected only ordinary links inside the file, found a user-defined link",
+                                   path=path, field=full, fix="Remove the link")
+            if not include_truth and full == f"/{TRUTH_GROUP}":
+                continue        # the calibration never looks inside /truth
+            obj = group.get(name)
+            if isinstance(obj, h5py.Dataset | h5py.Group):
+                rc = h5py.h5o.get_info(obj.id).rc
+                if rc > 1 and not include_truth:
+                    raise SessionError(
+                        f"expected an object with one name, found one shared by {rc} hard links "
+                        "(it could alias other data, e.g. under /truth)", path=path, field=full,
+                        fix="Store a copy of the data instead of a second link")
+            if isinstance(obj, h5py.Dataset):
+                if obj.is_virtual:
+                    raise SessionError("expected data stored inside the file, found a virtual dataset "
+                                       "(its data live in other files)", path=path, field=full,
+                                       fix="Materialise the dataset into the file (copy its values)")
+                external = obj.external
+                if external:
+                    files = ", ".join(sorted({str(_to_str(e[0]) or e[0]) for e in external}))
+                    raise SessionError(f"expected data stored inside the file, found external storage in "
+                                       f"{files}", path=path, field=full,
+                                       fix="Copy the data into the file (h5repack can do it)")
+            elif isinstance(obj, h5py.Group) and obj.id not in seen:
+                seen.add(obj.id)
+                walk(obj, full + "/")
+
+    walk(f, "/")
+
+
+def _check_format(f: h5py.File, path: str) -> None:
+    if "format" not in f.attrs:
+        raise SessionError(f"expected '{SESSION_FORMAT}', found no format attribute", path=path,
+                           field="/ attr format", fix=_FIX_NOT_SESSION)
+    raw = f.attrs["format"]
+    if _to_str(raw) != SESSION_FORMAT:
+        raise SessionError(f"expected '{SESSION_FORMAT}', found {_found(raw)}", path=path,
+                           field="/ attr format", fix=_FIX_NOT_SESSION)
+    if "format_version" not in f.attrs:
+        raise SessionError(f"expected integer {SESSION_FORMAT_VERSION}, found no format_version attribute",
+                           path=path, field="/ attr format_version", fix=_FIX_RECORD)
+    raw = f.attrs["format_version"]
+    version = _to_int(raw)
+    if version is None:
+        raise SessionError(f"expected integer {SESSION_FORMAT_VERSION}, found {_found(raw)}", path=path,
+                           field="/ attr format_version", fix=_FIX_RECORD)
+    if version > SESSION_FORMAT_VERSION:
+        raise SessionError(f"expected format_version {SESSION_FORMAT_VERSION}, found {version}: the file was "
+                           "written by a newer ccmma", path=path, field="/ attr format_version",
+                           fix="Upgrade ccmma to read it")
+    if version != SESSION_FORMAT_VERSION:
+        raise SessionError(f"expected format_version {SESSION_FORMAT_VERSION}, found {version}", path=path,
+                           field="/ attr format_version", fix=_FIX_RECORD)
+
+
+def _optional_str_attr(obj, key: str, path: str, field_name: str) -> str | None:
+    if key not in obj.attrs:
+        return None
+    raw = obj.attrs[key]
+    text = _to_str(raw)
+    if text is None:
+        raise SessionError(f"expected a string, found {_found(raw)}", path=path, field=field_name,
+                           fix="Store it as a (UTF-8) string attribute")
+    return text
+
+
+def _dataset(f: h5py.File, name: str, path: str, required: bool) -> h5py.Dataset | None:
+    field_name = f"/{name}"
+    if name not in f:
+        if not required:
+            return None
+        raise SessionError("expected a dataset, found nothing", path=path, field=field_name, fix=_FIX_RECORD)
+    obj = f[name]
+    if not isinstance(obj, h5py.Dataset):
+        raise SessionError(f"expected a dataset, found a {type(obj).__name__}", path=path,
+                           field=field_name, fix=_FIX_RECORD)
+    return obj
+
+
+def _check_kind(ds: h5py.Dataset, kinds: str, expected: str, path: str) -> None:
+    if ds.dtype.kind not in kinds:
+        raise SessionError(f"expected {expected}, found dtype {ds.dtype}", path=path, field=ds.name,
+                           fix=_FIX_RECORD)
+
+
+def _check_shape(ds: h5py.Dataset, shape: tuple[int, ...], expected: str, path: str) -> None:
+    if ds.shape != shape:
+        raise SessionError(f"expected shape {expected}, found {ds.shape}", path=path, field=ds.name,
+                           fix="Every dataset must have one entry per sample (FORMATS.md)")
+
+
+def _check_finite(values: np.ndarray, path: str, field_name: str, what: str,
+                  fix: str = "Drop or re-measure the invalid samples before calibrating") -> None:
+    bad = ~np.isfinite(values)
+    if bad.any():
+        first = tuple(int(i) for i in np.argwhere(bad)[0])
+        where = (f"sample {first[0]}, column {first[1] + 1}" if values.ndim == 2 and what == "sample"
+                 else f"index {first if len(first) > 1 else first[0]}")
+        raise SessionError(f"expected finite values, found {int(bad.sum())} NaN/Inf value(s), the first at "
+                           f"{where}", path=path, field=field_name,
+                           fix=fix)
+
+
+def read_session(path: str | os.PathLike) -> Session:
+    """Read and validate a `ccmma-session` v1 HDF5 file; angles come back in rad.
+
+    Raises SessionError (naming the file, the field, what was expected and what was found) for
+    anything the format does not allow. Nothing under `/truth` is ever opened: only the
+    presence of the `/truth` link is recorded in `has_truth`."""
+    source = str(path)
+    f = _open_h5(source)
+    try:
+        with f:
+            return _read_open_session(f, source)
+    except OSError as exc:          # a readable header but truncated / corrupt data
+        raise SessionError(f"expected a readable HDF5 file, but reading it failed ({exc}); it is "
+                           "truncated or corrupt", path=source, fix=_FIX_CORRUPT) from exc
+
+
+def _read_open_session(f: h5py.File, path: str) -> Session:
+    _check_links(f, path, include_truth=False)      # before any data is read
+    _check_format(f, path)
+
+    arm_name = _optional_str_attr(f, "arm", path, "/ attr arm")
+    if arm_name is None or not arm_name.strip():
+        raise SessionError("expected the name of the arm model, found " +
+                           ("no arm attribute" if arm_name is None else "an empty string"), path=path,
+                           field="/ attr arm", fix="Set the root attribute 'arm' to the arm config's name")
+    created = _optional_str_attr(f, "created", path, "/ attr created") or ""
+    meta = {}
+    for key in META_KEYS:
+        value = _optional_str_attr(f, key, path, f"/ attr {key}")
+        if value is not None:
+            meta[key] = value
+
+    # --- structure (metadata only) ----------------------------------------------------------
+    readings_ds = _dataset(f, "readings", path, required=True)
+    _check_kind(readings_ds, "f", "a floating-point dataset (float64)", path)
+    if readings_ds.ndim != 2 or readings_ds.shape[0] < 1 or readings_ds.shape[1] < 1:
+        raise SessionError(f"expected shape (N, J) with N >= 1 samples and J >= 1 joints, found "
+                           f"{readings_ds.shape}", path=path, field="/readings", fix=_FIX_RECORD)
+    n, n_joints = readings_ds.shape
+
+    units_field = "/readings attr units"
+    if "units" not in readings_ds.attrs:
+        raise SessionError(f"expected {n_joints} unit entries (mm, rad or deg, one per column), found no "
+                           "units attribute", path=path, field=units_field,
+                           fix="Units must be explicit: add the attribute 'units' to /readings")
+    raw_units = readings_ds.attrs["units"]
+    units = _to_str_list(raw_units)
+    if units is None:
+        raise SessionError(f"expected an array of {n_joints} strings, found {_found(raw_units)}", path=path,
+                           field=units_field, fix="Store units as a string array, one entry per column")
+    if len(units) != n_joints:
+        raise SessionError(f"expected {n_joints} entries (one per column of /readings), found {len(units)}",
+                           path=path, field=units_field, fix="Give one unit per joint column")
+    for k, unit in enumerate(units):
+        if unit not in UNITS:
+            raise SessionError(f"expected one of {', '.join(UNITS)} for column {k + 1}, found {unit!r}",
+                               path=path, field=units_field,
+                               fix="Use mm for prismatic and rad or deg for revolute joints")
+
+    hole_ds = _dataset(f, "hole", path, required=True)
+    _check_kind(hole_ds, "iu", "an integer dataset (int32)", path)
+    _check_shape(hole_ds, (n,), f"({n},)", path)
+    placement_ds = _dataset(f, "placement", path, required=False)
+    if placement_ds is not None:
+        _check_kind(placement_ds, "iu", "an integer dataset (int32)", path)
+        _check_shape(placement_ds, (n,), f"({n},)", path)
+    time_ds = _dataset(f, "time", path, required=False)
+    if time_ds is not None:
+        _check_kind(time_ds, "f", "a floating-point dataset (float64)", path)
+        _check_shape(time_ds, (n,), f"({n},)", path)
+
+    if "board" not in f:
+        raise SessionError("expected a group with attributes pitch_mm and n_holes, found nothing", path=path,
+                           field="/board", fix=_FIX_RECORD)
+    board = f["board"]
+    if not isinstance(board, h5py.Group):
+        raise SessionError(f"expected a group, found a {type(board).__name__}", path=path, field="/board",
+                           fix=_FIX_RECORD)
+    if "pitch_mm" not in board.attrs:
+        raise SessionError("expected the nominal hole pitch in mm (a number > 0), found nothing", path=path,
+                           field="/board attr pitch_mm", fix="Set /board attribute pitch_mm (paper: 100.0)")
+    raw = board.attrs["pitch_mm"]
+    pitch_mm = _to_float(raw)
+    if pitch_mm is None or not math.isfinite(pitch_mm) or pitch_mm <= 0:
+        raise SessionError(f"expected a finite number > 0 (mm), found {_found(raw)}", path=path,
+                           field="/board attr pitch_mm", fix="Set /board attribute pitch_mm (paper: 100.0)")
+    if "n_holes" not in board.attrs:
+        raise SessionError("expected the number of holes (an integer >= 2), found nothing", path=path,
+                           field="/board attr n_holes", fix="Set /board attribute n_holes (paper: 10)")
+    raw = board.attrs["n_holes"]
+    n_holes = _to_int(raw)
+    if n_holes is None or n_holes < 2:
+        raise SessionError(f"expected an integer >= 2, found {_found(raw)}", path=path,
+                           field="/board attr n_holes", fix="Set /board attribute n_holes (paper: 10)")
+    positions_ds = None
+    if "positions_mm" in board:
+        positions_ds = board["positions_mm"]
+        if not isinstance(positions_ds, h5py.Dataset):
+            raise SessionError(f"expected a dataset, found a {type(positions_ds).__name__}", path=path,
+                               field="/board/positions_mm", fix=_FIX_RECORD)
+        _check_kind(positions_ds, "f", "a floating-point dataset (float64)", path)
+        _check_shape(positions_ds, (n_holes, 3), f"(n_holes, 3) = ({n_holes}, 3)", path)
+
+    # --- values -----------------------------------------------------------------------------
+    readings = np.ascontiguousarray(readings_ds[()], dtype=np.float64)
+    _check_finite(readings, path, "/readings", "sample")
+    deg = np.array([u == "deg" for u in units], dtype=bool)
+    if deg.any():
+        readings[:, deg] = np.deg2rad(readings[:, deg])
+
+    raw_hole = np.asarray(hole_ds[()])
+    bad = (raw_hole < 0) | (raw_hole >= n_holes)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise SessionError(f"expected hole indices 0..{n_holes - 1} (the board has n_holes = {n_holes}), "
+                           f"found {int(raw_hole[i])} at sample {i} ({int(bad.sum())} sample(s) outside)",
+                           path=path, field="/hole",
+                           fix="Hole indices are 0-based; check /board attr n_holes and the hole log")
+    hole = raw_hole.astype(np.int64)
+
+    if placement_ds is not None:
+        raw_placement = np.asarray(placement_ds[()])
+        bad = raw_placement < 0
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise SessionError(f"expected placement indices >= 0, found {int(raw_placement[i])} at "
+                               f"sample {i}", path=path, field="/placement",
+                               fix="Number board placements 0, 1, 2, ...")
+        placement = raw_placement.astype(np.int64)
+    else:
+        placement = np.zeros(n, dtype=np.int64)
+
+    time_s = None
+    if time_ds is not None:
+        time_s = np.ascontiguousarray(time_ds[()], dtype=np.float64)
+        _check_finite(time_s, path, "/time", "time",
+                      fix="Repair the time stamps, or remove /time (it is optional)")
+
+    if positions_ds is not None:
+        board_positions = np.ascontiguousarray(positions_ds[()], dtype=np.float64)
+        _check_finite(board_positions, path, "/board/positions_mm", "hole",
+                      fix="Give a finite certified position (mm) for every hole, or remove the dataset")
+        certified = True
+    else:
+        board_positions = np.zeros((n_holes, 3), dtype=np.float64)
+        board_positions[:, 0] = np.arange(n_holes, dtype=np.float64) * pitch_mm
+        certified = False
+
+    pairs, counts = np.unique(np.stack([placement, hole], axis=1), axis=0, return_counts=True)
+    few = np.flatnonzero(counts < MIN_SAMPLES_PER_HOLE)
+    if few.size:
+        p, h = (int(v) for v in pairs[few[0]])
+        more = f" ({few.size - 1} more hole(s) too)" if few.size > 1 else ""
+        raise SessionError(f"expected at least {MIN_SAMPLES_PER_HOLE} samples per hole in each placement, "
+                           f"found {int(counts[few[0]])} for placement {p} hole {h}{more}", path=path,
+                           field="/hole", fix="Too few samples per hole: probe each visited hole at least "
+                           f"{MIN_SAMPLES_PER_HOLE} times in different arm poses, or drop that hole")
+
+    has_truth = f"/{TRUTH_GROUP}" in f      # a link already checked to be an ordinary hard link
+
+    return Session(arm_name=arm_name, readings=readings, hole=hole, placement=placement,
+                   pitch_mm=float(pitch_mm), n_holes=int(n_holes), board_positions_mm=board_positions,
+                   units=tuple(units), created=created, time_s=time_s,
+                   board_positions_certified=certified, meta=meta, has_truth=has_truth, source=path)
+
+
+def read_truth(path: str | os.PathLike) -> Truth | None:
+    """The simulator's `/truth` (error table and attributes), or None when the file has none.
+
+    For tests, benchmarks and `inspect` only: the calibration never calls this."""
+    source = str(path)
+    f = _open_h5(source)
+    try:
+        with f:
+            _check_links(f, source, include_truth=True)
+            _check_format(f, source)
+            if TRUTH_GROUP not in f:
+                return None
+            group = f[TRUTH_GROUP]
+            if not isinstance(group, h5py.Group):
+                raise SessionError(f"expected a group, found a {type(group).__name__}", path=source,
+                                   field="/truth")
+            errors_ds = group.get("errors")
+            if not isinstance(errors_ds, h5py.Dataset):
+                raise SessionError("expected a dataset (J, 5), found " +
+                                   ("nothing" if errors_ds is None else f"a {type(errors_ds).__name__}"),
+                                   path=source, field="/truth/errors")
+            if errors_ds.dtype.kind != "f" or errors_ds.ndim != 2 or errors_ds.shape[1] != 5:
+                raise SessionError(f"expected float64 (J, 5), found {errors_ds.dtype} {errors_ds.shape}",
+                                   path=source, field="/truth/errors")
+            errors = np.ascontiguousarray(errors_ds[()], dtype=np.float64)
+            attrs = {str(k): _to_python(v) for k, v in group.attrs.items()}
+            return Truth(errors=errors, attrs=attrs)
+    except OSError as exc:
+        raise SessionError(f"expected a readable HDF5 file, but reading it failed ({exc})", path=source,
+                           fix=_FIX_CORRUPT) from exc
+
+
+# --------------------------------------------------------------------------------------------
+# Writing
+# --------------------------------------------------------------------------------------------
+
+def _now_iso() -> str:
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+def _index_array(values, n: int, path: str, field_name: str) -> np.ndarray:
+    a = np.asarray(values)
+    if a.shape != (n,):
+        raise SessionError(f"expected shape ({n},), found {a.shape}", path=path, field=field_name)
+    if a.dtype.kind not in "iu":
+        if a.dtype.kind != "f" or not np.all(np.isfinite(a)) or not np.all(a == np.round(a)):
+            raise SessionError(f"expected integers, found dtype {a.dtype}", path=path, field=field_name)
+    info = np.iinfo(np.int32)
+    if n and (a.min() < 0 or a.max() > info.max):
+        raise SessionError(f"expected values in 0..{info.max}, found {a.min()}..{a.max()}", path=path,
+                           field=field_name)
+    return a.astype(np.int32)
+
+
+def _truth_attr(key: str, value, path: str):
+    """A truth attribute as something h5py stores faithfully; None means: skip it."""
+    if value is None:
+        return None
+    if isinstance(value, bool | np.bool_):
+        return np.bool_(value)
+    if isinstance(value, str):
+        return value
+    if isinstance(value, int | np.integer):
+        return np.int64(value)
+    if isinstance(value, float | np.floating):
+        return np.float64(value)
+    if isinstance(value, list | tuple | np.ndarray):
+        arr = np.asarray(value)
+        if arr.dtype.kind == "b":
+            return arr.astype(np.bool_)
+        if arr.dtype.kind in "iu":
+            return arr.astype(np.int64)
+        if arr.dtype.kind == "f":
+            return arr.astype(np.float64)
+        if arr.dtype.kind in "US" or (arr.dtype.kind == "O" and all(isinstance(v, str) for v in arr.ravel())):
+            return np.array([str(v) for v in arr.ravel()], dtype=h5py.string_dtype()).reshape(arr.shape)
+    raise SessionError(f"expected str, int, float, bool or a list of numbers, found {type(value).__name__}",
+                       path=path, field=f"/truth attr {key}",
+                       fix="Convert the value to one of those types (e.g. json.dumps a mapping)")
+
+
+def write_session(path: str | os.PathLike, session: Session, truth: Truth | None = None,
+                  force: bool = False, angle_unit: str = "rad") -> Path:
+    """Write `session` (canonical mm / rad) as a `ccmma-session` v1 file, atomically.
+
+    Revolute columns (units 'rad' or 'deg') are stored in `angle_unit`; prismatic stay mm.
+    `truth` (simulated sessions only) goes to `/truth`. An existing file is replaced only with
+    force=True (else OutputError). Returns the path written."""
+    target = str(path)
+    if angle_unit not in ANGLE_UNITS:
+        raise SessionError(f"expected an angle unit rad or deg, found {angle_unit!r}", path=target,
+                           field="angle_unit", fix="Use 'rad' or 'deg'")
+    readings = np.asarray(session.readings, dtype=np.float64)
+    if readings.ndim != 2 or readings.shape[0] < 1 or readings.shape[1] < 1:
+        raise SessionError(f"expected shape (N, J) with N, J >= 1, found {readings.shape}", path=target,
+                           field="/readings")
+    n, n_joints = readings.shape
+    if not np.all(np.isfinite(readings)):
+        raise SessionError("expected finite readings, found NaN/Inf", path=target, field="/readings")
+    units = tuple(session.units)
+    if len(units) != n_joints or any(u not in UNITS for u in units):
+        raise SessionError(f"expected {n_joints} entries from mm, rad, deg, found {units!r}", path=target,
+                           field="/readings attr units")
+    revolute = np.array([u in ANGLE_UNITS for u in units], dtype=bool)
+    out = readings.copy()
+    if angle_unit == "deg" and revolute.any():
+        out[:, revolute] = np.rad2deg(out[:, revolute])
+    out_units = [angle_unit if r else "mm" for r in revolute]
+    hole = _index_array(session.hole, n, target, "/hole")
+    placement = _index_array(session.placement if session.placement is not None else np.zeros(n, np.int64),
+                             n, target, "/placement")
+    time_s = None
+    if session.time_s is not None:
+        time_s = np.asarray(session.time_s, dtype=np.float64)
+        if time_s.shape != (n,) or not np.all(np.isfinite(time_s)):
+            raise SessionError(f"expected finite values of shape ({n},), found shape {time_s.shape}",
+                               path=target, field="/time")
+    n_holes = int(session.n_holes)
+    pitch_mm = float(session.pitch_mm)
+    if n_holes < 2 or not math.isfinite(pitch_mm) or pitch_mm <= 0:
+        raise SessionError(f"expected n_holes >= 2 and pitch_mm > 0, found {n_holes} and {pitch_mm}",
+                           path=target, field="/board")
+    positions = None
+    if session.board_positions_certified:
+        positions = np.asarray(session.board_positions_mm, dtype=np.float64)
+        if positions.shape != (n_holes, 3) or not np.all(np.isfinite(positions)):
+            raise SessionError(f"expected finite values of shape ({n_holes}, 3), found {positions.shape}",
+                               path=target, field="/board/positions_mm")
+    truth_errors = truth_attrs = None
+    if truth is not None:
+        truth_errors = np.asarray(truth.errors, dtype=np.float64)
+        if truth_errors.shape != (n_joints, 5):
+            raise SessionError(f"expected shape ({n_joints}, 5), found {truth_errors.shape}", path=target,
+                               field="/truth/errors")
+        truth_attrs = {}
+        for key, value in (truth.attrs or {}).items():
+            converted = _truth_attr(str(key), value, target)
+            if converted is not None:
+                truth_attrs[str(key)] = converted
+
+    with atomic_output(path, force) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["format"] = SESSION_FORMAT
+            f.attrs["format_version"] = np.int64(SESSION_FORMAT_VERSION)
+            f.attrs["arm"] = str(session.arm_name)
+            f.attrs["created"] = str(session.created) if session.created else _now_iso()
+            for key in META_KEYS:
+                value = (session.meta or {}).get(key)
+                if value is not None:
+                    f.attrs[key] = str(value)
+            ds = f.create_dataset("readings", data=out, dtype=np.float64)
+            ds.attrs.create("units", np.array(out_units, dtype=h5py.string_dtype()))
+            f.create_dataset("hole", data=hole, dtype=np.int32)
+            f.create_dataset("placement", data=placement, dtype=np.int32)
+            if time_s is not None:
+                f.create_dataset("time", data=time_s, dtype=np.float64)
+            board = f.create_group("board")
+            board.attrs["pitch_mm"] = np.float64(pitch_mm)
+            board.attrs["n_holes"] = np.int64(n_holes)
+            if positions is not None:
+                board.create_dataset("positions_mm", data=positions, dtype=np.float64)
+            if truth_errors is not None:
+                group = f.create_group(TRUTH_GROUP)
+                group.create_dataset("errors", data=truth_errors, dtype=np.float64)
+                for key, value in truth_attrs.items():
+                    group.attrs[key] = value
+    return Path(path)
+
+
+# --------------------------------------------------------------------------------------------
+# Inspection and provenance
+# --------------------------------------------------------------------------------------------
+
+def describe_session(session: Session, arm=None) -> dict:
+    """What `ccmma inspect` shows: plain Python types only (JSON-serialisable)."""
+    n_joints = session.n_joints
+    names = (tuple(arm.joint_names) if arm is not None and len(arm.joint_names) == n_joints
+             else tuple(f"q{j + 1}" for j in range(n_joints)))
+    placements = []
+    for p in np.unique(session.placement):
+        mask = session.placement == p
+        holes, counts = np.unique(session.hole[mask], return_counts=True)
+        placements.append({"placement": int(p), "n_samples": int(mask.sum()),
+                           "holes": [{"hole": int(h), "n_samples": int(c)} for h, c in zip(holes, counts,
+                                                                                            strict=True)]})
+    joint_ranges = []
+    for j in range(n_joints):
+        col = session.readings[:, j]
+        revolute = session.units[j] in ANGLE_UNITS
+        entry = {"column": j + 1, "name": str(names[j]), "unit": "rad" if revolute else "mm",
+                 "stored_unit": str(session.units[j]), "min": float(col.min()), "max": float(col.max())}
+        if revolute:
+            entry["min_deg"] = float(np.rad2deg(col.min()))
+            entry["max_deg"] = float(np.rad2deg(col.max()))
+        joint_ranges.append(entry)
+    out = {"file": session.source, "arm": session.arm_name, "created": session.created,
+           "n_samples": session.n_samples, "n_joints": n_joints, "units": list(session.units),
+           "n_holes": int(session.n_holes), "pitch_mm": float(session.pitch_mm),
+           "board_positions_certified": bool(session.board_positions_certified),
+           "board_positions_mm": session.board_positions_mm.tolist(),
+           "n_placements": len(placements), "placements": placements, "joint_ranges": joint_ranges,
+           "has_truth": bool(session.has_truth), "meta": {str(k): str(v) for k, v in session.meta.items()}}
+    if session.time_s is not None and session.time_s.size:
+        t0, t1 = float(session.time_s.min()), float(session.time_s.max())
+        out["time_s"] = {"start": t0, "end": t1, "span": t1 - t0}
+    if arm is not None:
+        warnings = []
+        if arm.name != session.arm_name:
+            warnings.append(f"the session was recorded for arm '{session.arm_name}', not '{arm.name}'")
+        if arm.n_joints != n_joints:
+            warnings.append(f"the session has {n_joints} reading columns, the arm {arm.n_joints} joints")
+        else:
+            for j in range(n_joints):
+                kind = "revolute" if session.units[j] in ANGLE_UNITS else "prismatic"
+                if arm.joint_types[j] != kind:
+                    warnings.append(f"column {j + 1} is {kind} ({session.units[j]}), "
+                                    f"the arm's joint {j + 1} is {arm.joint_types[j]}")
+                lo, hi = (float(v) for v in arm.ranges[j])
+                col = session.readings[:, j]
+                outside = int(np.count_nonzero((col < lo) | (col > hi)))
+                if outside:
+                    warnings.append(f"column {j + 1} ({names[j]}): {outside} reading(s) outside the arm's "
+                                    f"range [{lo:g}, {hi:g}]")
+        out["arm_warnings"] = warnings
+    return out
+
+
+def session_sha256(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of the file's bytes (for provenance in calibration results)."""
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                digest.update(block)
+    except OSError as exc:
+        raise SessionError(f"cannot read it ({exc.strerror or exc})", path=path,
+                           fix="Check the path and permissions") from exc
+    return digest.hexdigest()

@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Regenerates the bundled sample sessions. Each line is the exact command that made one file.
+set -euo pipefail
+cd "$(dirname "$0")"
+CCMMA=${CCMMA:-ccmma}
+$CCMMA simulate --arm ccmma-4dof --errors paper --seed 1 --poses-per-hole 50 \
+  --placement 700,-450,0,90 -o paper-table2.h5 --force
+$CCMMA simulate --arm ccmma-4dof --errors paper --seed 2 --poses-per-hole 40 \
+  --placement 700,-450,0,90 --placement 700,-450,-200,90,20 -o paper-two-placements.h5 --force
+$CCMMA simulate --arm ccmma-4dof --errors paper --seed 3 --poses-per-hole 50 --outliers 0.01 \
+  --placement 650,-450,100,90 -o paper-outliers.h5 --force
+$CCMMA simulate --arm compact-4dof --errors random --seed 4 --poses-per-hole 40 --angle-unit deg \
+  --placement 500,-400,0,90 --placement 550,-400,-100,90,20 -o compact-two-placements.h5 --force

@@ -1,0 +1,129 @@
+"""Issue 3's must-shows, on sessions made by `simulate`. Truth is read here, in the tests, to
+score the calibration; the calibration itself only gets a Session (read without /truth)."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from ccmma_cli.arm import PAPER_TABLE2, load_arm
+from ccmma_cli.calibration import calibrate
+from ccmma_cli.objective import Objective
+from ccmma_cli.session import read_session, read_truth
+from ccmma_cli.settings import load_optimizer
+from ccmma_cli.simulate import Placement, simulate_session
+
+SAMPLES = Path(__file__).resolve().parent.parent / "sample_sessions"
+PAPER = SAMPLES / "paper-table2.h5"
+
+
+@pytest.fixture(scope="module")
+def paper_arm():
+    return load_arm("ccmma-4dof")
+
+
+@pytest.fixture(scope="module")
+def paper_cal(paper_arm):
+    return calibrate(paper_arm, read_session(PAPER), load_optimizer(None), seed=0)
+
+
+def floor_stats(arm, session, true_errors):
+    return Objective.from_session(arm, session).stats(true_errors)
+
+
+def test_paper_session_reaches_the_noise_floor(paper_arm, paper_cal):
+    floor = floor_stats(paper_arm, read_session(PAPER), read_truth(PAPER).errors)
+    after = paper_cal.after
+    assert after.position.mean_mm <= 1.10 * floor.position.mean_mm
+    assert after.length.max_mm <= 1.10 * floor.length.max_mm
+    # and the calibration really did something: the nominal arm is far above the floor
+    assert paper_cal.before.position.mean_mm > 10 * floor.position.mean_mm
+
+
+def test_held_out_sessions_with_the_identified_errors(paper_arm, paper_cal):
+    """Other poses, another board position and height. Length max is a max over 45 pairs of
+    ~5 um values and swings by +-20 % between sessions, so its criterion is the median of three
+    held-out sessions; position mean must hold on each."""
+    truth = read_truth(PAPER).errors
+    ratios_len = []
+    for seed in (101, 102, 103):
+        held, _ = simulate_session(paper_arm, truth, [Placement(600, -400, 150, 80)], poses_per_hole=50, seed=seed)
+        obj = Objective.from_session(paper_arm, held)
+        got, floor = obj.stats(paper_cal.errors), obj.stats(truth)
+        assert got.position.mean_mm <= 1.10 * floor.position.mean_mm
+        ratios_len.append(got.length.max_mm / floor.length.max_mm)
+    assert np.median(ratios_len) <= 1.10, ratios_len
+
+
+def test_paper_session_fixed_and_identified_sets(paper_cal):
+    ident = paper_cal.identifiability
+    assert {"l1", "d1", "theta1", "theta2", "d2", "d3", "d4", "alpha4", "beta4"} <= set(ident.fixed)
+    assert {"l2", "l3", "l4", "theta3", "theta4"} <= set(ident.identified)
+    assert set(ident.fixed) | set(ident.identified) == set(ident.names)
+    for name in ident.fixed:
+        j, k = divmod(ident.names.index(name), 5)
+        assert paper_cal.errors[j, k] == 0.0
+        assert ident.reasons[name]
+    assert set(paper_cal.uncertainty) == set(ident.identified)
+    assert all(0 < v < 0.01 for v in paper_cal.uncertainty.values())
+
+
+def test_gsaa_alone_is_within_twice_the_floor(paper_arm):
+    session = read_session(PAPER)
+    F_true = Objective.from_session(paper_arm, session).evaluate(read_truth(PAPER).errors.ravel()[None])[0]
+    cal = calibrate(paper_arm, session, load_optimizer(None), seed=3, do_polish=False)
+    assert cal.polish is None and cal.objective_polish is None
+    assert cal.objective_gsaa <= 2.0 * F_true
+    assert cal.gsaa.nit >= 1 and cal.gsaa.nfev > cal.config.gsaa.population
+
+
+def test_wide_bounds_reach_the_floor(paper_arm):
+    truth = PAPER_TABLE2.copy()
+    truth[1:, 4] += [0.2, -0.3, 0.25]   # joint zero offsets far outside the default box
+    session, _ = simulate_session(paper_arm, truth, [Placement(700, -450, 0, 90)], poses_per_hole=50, seed=21)
+    floor = floor_stats(paper_arm, session, truth)
+    cfg = load_optimizer("gsaa-wide")
+    assert cfg.bounds.theta_rad == 0.5
+    cal = calibrate(paper_arm, session, cfg, seed=0)
+    assert cal.objective_final <= 1.01 * floor.objective
+    assert cal.after.position.mean_mm <= 1.10 * floor.position.mean_mm
+    # the default box (+-0.01 rad) cannot contain these offsets: GSAA alone stays far away
+    narrow = calibrate(paper_arm, session, load_optimizer(None), seed=0, do_polish=False)
+    assert narrow.objective_gsaa > 10 * floor.objective
+
+
+def test_second_arm_two_placements_reaches_its_floor():
+    path = SAMPLES / "compact-two-placements.h5"
+    session = read_session(path)
+    arm = load_arm(session.arm_name)
+    assert arm.name == "compact-4dof" and np.unique(session.placement).size == 2
+    cal = calibrate(arm, session, load_optimizer(None), seed=0)
+    floor = floor_stats(arm, session, read_truth(path).errors)
+    assert cal.after.position.mean_mm <= 1.10 * floor.position.mean_mm
+    assert cal.after.length.max_mm <= 1.10 * floor.length.max_mm
+
+
+def test_calibration_does_not_depend_on_truth(tmp_path, paper_arm, paper_cal):
+    """The same result, to the bit, from a copy of the session with /truth deleted."""
+    copy = tmp_path / "no-truth.h5"
+    shutil.copy(PAPER, copy)
+    with h5py.File(copy, "a") as f:
+        del f["truth"]
+    session = read_session(copy)
+    assert not session.has_truth
+    cal = calibrate(paper_arm, session, load_optimizer(None), seed=0)
+    assert np.array_equal(cal.errors, paper_cal.errors)
+    assert cal.objective_final == paper_cal.objective_final
+
+
+def test_same_seed_same_result_different_seed_other_path(paper_arm, paper_cal):
+    session = read_session(PAPER)
+    again = calibrate(paper_arm, session, load_optimizer(None), seed=0)
+    assert np.array_equal(again.gsaa.history["best"], paper_cal.gsaa.history["best"])
+    assert np.array_equal(again.errors, paper_cal.errors)
+    other = calibrate(paper_arm, session, load_optimizer(None), seed=1, do_polish=False)
+    assert not np.array_equal(other.gsaa.history["best"], paper_cal.gsaa.history["best"])

@@ -1,0 +1,142 @@
+"""The command line as a user meets it: exit codes, one-paragraph errors, outputs, determinism."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from ccmma_cli import __version__
+from ccmma_cli.cli import app
+
+SAMPLES = Path(__file__).resolve().parent.parent / "sample_sessions"
+PAPER = SAMPLES / "paper-table2.h5"
+runner = CliRunner()
+
+
+def run(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def assert_refused(result, *fragments):
+    assert result.exit_code == 2, result.output
+    text = " ".join(result.output.split())
+    for frag in fragments:
+        assert frag in text, (frag, text)
+    assert "Traceback" not in result.output
+
+
+def test_version_and_help():
+    r = run("--version")
+    assert r.exit_code == 0 and __version__ in r.output
+    for cmd in ("simulate", "inspect", "calibrate"):
+        r = run(cmd, "--help")
+        assert r.exit_code == 0 and "--" in r.output, cmd
+
+
+@pytest.mark.parametrize("arm,placements", [
+    ("ccmma-4dof", ["700,-450,0,90"]),
+    ("compact-4dof", ["500,-400,0,90", "550,-400,-100,90,20"]),
+])
+def test_simulate_then_inspect(tmp_path, arm, placements):
+    out = tmp_path / "s.h5"
+    args = ["simulate", "--arm", arm, "-o", out, "--poses-per-hole", 5, "--holes", 4, "--seed", 3]
+    for p in placements:
+        args += ["--placement", p]
+    r = run(*args)
+    assert r.exit_code == 0, r.output
+    r = run("inspect", out, "--json")
+    assert r.exit_code == 0, r.output
+    info = json.loads(r.stdout)
+    assert info["arm"] == arm and info["n_samples"] == 5 * 4 * len(placements)
+    assert info["has_truth"] and info["n_placements"] == len(placements)
+    assert [h["n_samples"] for h in info["placements"][0]["holes"]] == [5] * 4
+    r = run("inspect", out)
+    assert r.exit_code == 0 and arm in r.output and "present" in r.output
+
+
+def test_simulate_refuses_an_existing_output_and_an_unreachable_board(tmp_path):
+    out = tmp_path / "s.h5"
+    out.write_bytes(b"keep me")
+    assert_refused(run("simulate", "-o", out), "exists", "--force")
+    assert out.read_bytes() == b"keep me"
+    assert_refused(run("simulate", "-o", tmp_path / "far.h5", "--placement", "5000,0,0,0"), "hole")
+    assert_refused(run("simulate", "-o", tmp_path / "x.h5", "--placement", "1,2,three,4"), "--placement")
+    assert_refused(run("simulate", "-o", tmp_path / "x.h5", "--arm", "no-such-arm"), "no-such-arm", "ccmma-4dof")
+    assert not (tmp_path / "far.h5").exists() and not (tmp_path / "x.h5").exists()
+
+
+def test_bad_session_files_exit_2_without_traceback(tmp_path):
+    assert_refused(run("inspect", tmp_path / "missing.h5"), "missing.h5")
+    bad = tmp_path / "bad.h5"
+    with h5py.File(bad, "w") as f:
+        f.attrs["format"] = "something-else"
+    assert_refused(run("inspect", bad), "bad.h5", "format", "ccmma-session")
+    assert_refused(run("calibrate", bad, "-o", tmp_path / "c"), "bad.h5", "format")
+    assert not (tmp_path / "c.yaml").exists()
+    text = tmp_path / "not.h5"
+    text.write_text("hello")
+    assert_refused(run("calibrate", text, "-o", tmp_path / "c"), "not.h5")
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    r = run("--debug", "inspect", tmp_path / "missing.h5")
+    assert r.exit_code != 0 and r.exception is not None and type(r.exception).__name__ == "SessionError"
+
+
+def test_calibrate_writes_both_files_and_refuses_to_overwrite(tmp_path):
+    name = tmp_path / "cal"
+    r = run("calibrate", PAPER, "-o", name, "--json", "-q")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    on_disk = yaml.safe_load((tmp_path / "cal.yaml").read_text())
+    assert doc == on_disk
+    assert doc["format"] == "ccmma-calibration" and doc["format_version"] == 1
+    assert doc["stats"]["after"]["position"]["mean"] < doc["stats"]["before"]["position"]["mean"]
+    assert doc["session"]["samples"] == 500 and len(doc["session"]["sha256"]) == 64
+    assert {"numpy", "numba", "ccmma"} <= set(doc["versions"])
+    assert doc["optimizer"]["objective_polish"] <= doc["optimizer"]["objective_gsaa"]
+    with h5py.File(tmp_path / "cal.h5") as f:
+        assert f.attrs["format"] == "ccmma-calibration"
+        assert yaml.safe_load(f.attrs["document_yaml"]) == on_disk
+        assert f["stats/after/position_errors_mm"].shape == (500,)
+        assert f["history/best"].shape[0] == doc["optimizer"]["gsaa"]["generations"] + 1
+    before = (tmp_path / "cal.yaml").read_bytes()
+    assert_refused(run("calibrate", PAPER, "-o", name, "-q"), "exists", "--force")
+    assert (tmp_path / "cal.yaml").read_bytes() == before
+    assert not list(tmp_path.glob(".ccmma-tmp-*"))
+    r = run("calibrate", PAPER, "-o", name, "-q", "--force", "--no-polish")
+    assert r.exit_code == 0, r.output
+    assert "after polish -" in " ".join(r.output.split())
+
+
+def test_calibrate_default_name_is_the_session_stem_in_the_current_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = run("calibrate", PAPER, "-q")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "paper-table2.calib.yaml").is_file() and (tmp_path / "paper-table2.calib.h5").is_file()
+    assert "l2" in r.output and "reason" in r.output
+
+
+def _calibrate_in_subprocess(tmp_path, threads: int) -> dict:
+    env = dict(os.environ, NUMBA_NUM_THREADS=str(threads))
+    name = tmp_path / f"t{threads}"
+    cmd = [sys.executable, "-m", "ccmma_cli", "calibrate", str(PAPER), "-o", str(name), "-q", "--seed", "5"]
+    subprocess.run(cmd, check=True, env=env, capture_output=True)
+    doc = yaml.safe_load((tmp_path / f"t{threads}.yaml").read_text())
+    assert doc["run"]["threads"] == threads
+    return doc
+
+
+def test_same_seed_same_result_on_one_and_two_threads(tmp_path):
+    one, two = (_calibrate_in_subprocess(tmp_path, n) for n in (1, 2))
+    one.pop("run")
+    two.pop("run")
+    assert one == two   # everything but the run record (time, command, threads, wall times)
