@@ -73,6 +73,19 @@ def group_labels(hole, placement):
     return labels.ravel(), uniq
 
 
+def _length_term(uniq, cents, counts, board_positions_mm):
+    """sum over hole pairs of one placement of w_ab (|c_a - c_b| - D_ab)^2."""
+    F = 0.0
+    for a in range(len(uniq)):
+        for b in range(a + 1, len(uniq)):
+            if uniq[a, 0] != uniq[b, 0]:
+                continue
+            D = np.linalg.norm(board_positions_mm[uniq[a, 1]] - board_positions_mm[uniq[b, 1]])
+            ell = np.linalg.norm(cents[a] - cents[b]) - D
+            F += counts[a] * counts[b] / (counts[a] + counts[b]) * ell ** 2
+    return F
+
+
 def objective(pos, hole, placement, board_positions_mm):
     """MODEL.md §4 in the centroid form, straight from the definitions. pos (N, 3)."""
     labels, uniq = group_labels(hole, placement)
@@ -84,15 +97,7 @@ def objective(pos, hole, placement, board_positions_mm):
         F += float(np.sum((p - c) ** 2))
         cents.append(c)
         counts.append(len(p))
-    for a in range(len(uniq)):
-        for b in range(a + 1, len(uniq)):
-            if uniq[a, 0] != uniq[b, 0]:
-                continue
-            D = np.linalg.norm(board_positions_mm[uniq[a, 1]] - board_positions_mm[uniq[b, 1]])
-            ell = np.linalg.norm(cents[a] - cents[b]) - D
-            w = counts[a] * counts[b] / (counts[a] + counts[b])
-            F += w * ell ** 2
-    return F
+    return F + _length_term(uniq, cents, counts, board_positions_mm)
 
 
 def objective_pairwise(pos, hole, placement, board_positions_mm):
@@ -108,11 +113,4 @@ def objective_pairwise(pos, hole, placement, board_positions_mm):
         F += float(np.sum(np.triu(np.sum(diff ** 2, axis=2), 1))) / n
         cents.append(p.mean(axis=0))
         counts.append(n)
-    for a in range(len(uniq)):
-        for b in range(a + 1, len(uniq)):
-            if uniq[a, 0] != uniq[b, 0]:
-                continue
-            D = np.linalg.norm(board_positions_mm[uniq[a, 1]] - board_positions_mm[uniq[b, 1]])
-            ell = np.linalg.norm(cents[a] - cents[b]) - D
-            F += counts[a] * counts[b] / (counts[a] + counts[b]) * ell ** 2
-    return F
+    return F + _length_term(uniq, cents, counts, board_positions_mm)
