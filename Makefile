@@ -21,6 +21,7 @@ demo: install
 
 test: install
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -q
+	OPENBLAS_NUM_THREADS=1 $(BIN)/ccmma regress sample_sessions --quiet
 
 lint: install
 	$(BIN)/ruff check ccmma_cli tests benchmarks

@@ -177,17 +177,21 @@ def _progress_callback(progress: Progress, task) -> callable:
     return report
 
 
-def _render_calibration(doc: dict, yaml_path: Path, h5_path: Path) -> None:
-    st = doc["stats"]
-    t = Table(title="errors, mm (MODEL.md §6; the paper's Figures 7 and 8)")
+def _stats_table(title: str, rep: dict) -> Table:
+    t = Table(title=title)
     for c in ("", "position before", "position after", "length before", "length after"):
         t.add_column(c, justify="right")
     for key in ("max", "mean", "std"):
-        t.add_row(key, *(_fmt(st[stage][kind][key]) for kind in ("position", "length")
+        t.add_row(key, *(_fmt(rep[stage][kind][key]) for kind in ("position", "length")
                          for stage in ("before", "after")))
-    t.add_row("count", *(str(st[stage][kind]["count"]) for kind in ("position", "length")
+    t.add_row("count", *(str(rep[stage][kind]["count"]) for kind in ("position", "length")
                          for stage in ("before", "after")))
-    out.print(t)
+    return t
+
+
+def _render_calibration(doc: dict, yaml_path: Path, h5_path: Path) -> None:
+    st = doc["stats"]
+    out.print(_stats_table("errors, mm (MODEL.md §6; the paper's Figures 7 and 8)", st))
     imp = st["improvement"]
     out.print(f"improvement: mean position error {imp['position_mean']:.2f}x, "
               f"max length error {imp['length_max']:.2f}x")
@@ -252,6 +256,109 @@ def calibrate(
             _print_json(doc)
         else:
             _render_calibration(doc, yaml_path, h5_path)
+
+
+# ------------------------------------------------------------------------------------ verify
+
+def _render_verify(rep: dict) -> None:
+    out.print(_stats_table(f"{rep['session']}: errors, mm", rep))
+    t = Table(title="single-point articulation per hole, after calibration (mm; 2·RMS with n - 1)")
+    for c in ("placement", "hole", "samples", "2·RMS", "max dev", "X (max-min)/2", "Y (max-min)/2", "Z (max-min)/2"):
+        t.add_column(c, justify="right")
+    for r in rep["spat"]:
+        t.add_row(str(r["placement"]), str(r["hole"]), str(r["samples"]), _fmt(r["spat_2rms"]),
+                  _fmt(r["max_deviation"]), _fmt(r["spread_x"]), _fmt(r["spread_y"]), _fmt(r["spread_z"]))
+    out.print(t)
+    t = Table(title="length errors by nominal distance, after calibration (mm)")
+    for c in ("nominal", "count", "mean |error|", "max |error|", "mean signed"):
+        t.add_column(c, justify="right")
+    for r in rep["length_by_distance"]:
+        t.add_row(f"{r['nominal_mm']:g}", str(r["count"]), _fmt(r["mean"]), _fmt(r["max"]), _fmt(r["mean_signed"]))
+    out.print(t)
+
+
+@app.command()
+def verify(
+    calibration: Annotated[Path, typer.Argument(help="Calibration file (NAME.yaml or NAME.h5).")],
+    sessions: Annotated[list[Path] | None, typer.Argument(help="Sessions to verify on (default: the one "
+                                                                "the calibration was fitted on).")] = None,
+    max_position_mean: Annotated[float | None, typer.Option(help="Limit, mm.")] = None,
+    max_position_max: Annotated[float | None, typer.Option(help="Limit, mm.")] = None,
+    max_length_max: Annotated[float | None, typer.Option(help="Limit, mm.")] = None,
+    max_spat: Annotated[float | None, typer.Option(help="Limit on the largest per-hole 2·RMS, mm.")] = None,
+    spec: Annotated[Path | None, typer.Option(help="Threshold file (ccmma-thresholds YAML).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
+):
+    """Apply a calibration to sessions: statistics, per-hole articulation, lengths; exit 1 if a limit fails."""
+    with _edge():
+        from ccmma_cli import verify as v
+        cal = v.load_calibration(calibration)
+        limits = (v.load_thresholds(spec) if spec else v.Thresholds()).merged(v.Thresholds(
+            max_position_mean, max_position_max, max_length_max, max_spat))
+        loaded = []
+        if sessions:
+            from ccmma_cli.session import read_session
+            loaded = [read_session(p) for p in sessions]
+        else:
+            fitted, warning = v.fitted_session(cal)
+            loaded = [fitted]
+            if warning:
+                err.print(f"warning: {warning}")
+        reports = [v.verify_session(cal, s) for s in loaded]
+        failures = [f for r in reports for f in v.violations(r, limits)]
+        if as_json:
+            _print_json({"calibration": str(calibration), "limits": limits.active(), "sessions": reports,
+                         "violations": failures, "passed": not failures})
+        else:
+            for r in reports:
+                _render_verify(r)
+            for f in failures:
+                err.print(f"FAIL {f['metric']} on {f['session']}: {f['value']:.6f} mm > limit {f['limit']:.6f} mm "
+                          f"({f['limit_option']})")
+            if limits.active() and not failures:
+                err.print(f"all limits hold: {', '.join(f'{k} {x:g} mm' for k, x in limits.active().items())}")
+    if failures:
+        raise typer.Exit(1)
+
+
+# ------------------------------------------------------------------------------------ regress
+
+@app.command()
+def regress(
+    folder: Annotated[Path, typer.Argument(help="Folder of sessions with NAME.expected.yaml golden files.")],
+    update: Annotated[bool, typer.Option(help="Rewrite (or create) the golden files from this run.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+):
+    """Calibrate and verify every recorded session that has a golden file; exit 1 on any drift."""
+    with _edge():
+        from ccmma_cli.regress import regress as run
+        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=err,
+                      disable=quiet, transient=True) as progress:
+            task = progress.add_task("regress", total=None)
+
+            def report(i, n, name):
+                progress.update(task, completed=i, total=n, description=f"calibrating {name}")
+            rows = run(folder, update=update, progress=report)
+        if not rows:
+            raise ConfigError("no session in this folder has a golden file (NAME.expected.yaml)", path=folder,
+                              fix="create them with 'ccmma regress DIR --update'")
+        if as_json:
+            _print_json({"folder": str(folder), "passed": all(r["ok"] for r in rows), "sessions": rows})
+        else:
+            t = Table(title=f"regression of {folder}")
+            for c in ("session", "checks", "status", "outside tolerance"):
+                t.add_column(c)
+            for r in rows:
+                bad = [c for c in r["checks"] if not c["ok"]]
+                detail = "; ".join(f"{c['name']}: got {c['got']!r}, expected {c['expected']!r} "
+                                   f"(rtol {c['rtol']:g}, atol {c['atol']:g})" if c["expected"] is not None
+                                   else f"{c['name']} changed" for c in bad)
+                t.add_row(Path(r["session"]).name, str(len(r["checks"])),
+                          "updated" if r["updated"] else ("ok" if r["ok"] else "FAIL"), detail)
+            out.print(t)
+    if not all(r["ok"] for r in rows):
+        raise typer.Exit(1)
 
 
 def main() -> None:

@@ -1,0 +1,157 @@
+"""Regression of recorded sessions: calibrate and verify every session in a folder that has a
+golden file beside it (`NAME.expected.yaml`), and compare each value within its tolerances.
+
+Golden file (`ccmma-expected` v1):
+
+    format: ccmma-expected
+    format_version: 1
+    calibrate: {seed: 0, config: null, arm: null}     # how the calibration is reproduced
+    identified: [l2, l3, ...]                          # must match exactly (as a set)
+    values:                                            # |got - value| <= atol + rtol * |value|
+      after.position.mean: {value: 0.0269, rtol: 0.02, atol: 2.0e-05}
+      errors.l2: {value: 0.1615, rtol: 0.02, atol: 0.0001}
+
+Comparisons are never bitwise: a rebuilt numba, another BLAS or a reordered sum may move the
+last digits, not the calibration.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ccmma_cli.arm import FIELDS, load_arm, load_yaml
+from ccmma_cli.atomic import atomic_output
+from ccmma_cli.calibration import calibrate
+from ccmma_cli.errors import ConfigError
+from ccmma_cli.result import build_document, plain
+from ccmma_cli.session import read_session, session_sha256
+from ccmma_cli.settings import load_optimizer
+from ccmma_cli.verify import CalibrationModel, verify_session
+
+EXPECTED_FORMAT = "ccmma-expected"
+STAT_RTOL, STAT_ATOL_MM = 0.02, 2e-5
+ERROR_RTOL, ERROR_ATOL_SIGMA = 0.02, 0.1
+
+
+def golden_path(session_path: Path) -> Path:
+    return session_path.with_name(session_path.stem + ".expected.yaml")
+
+
+def measure(session_path: Path, recipe: dict) -> tuple[dict, dict, list[str]]:
+    """Calibrate and verify one session: (values, uncertainties, identified names)."""
+    session = read_session(session_path)
+    arm = load_arm(recipe.get("arm") or session.arm_name)
+    cal = calibrate(arm, session, load_optimizer(recipe.get("config")), seed=int(recipe.get("seed", 0)))
+    doc = build_document(cal, session, session_sha256(session_path))
+    report = verify_session(CalibrationModel(arm=arm, errors=cal.errors, document=doc, source="<memory>"), session)
+    values = {}
+    for stage in ("before", "after"):
+        for kind in ("position", "length"):
+            for key in ("max", "mean", "std"):
+                values[f"{stage}.{kind}.{key}"] = report[stage][kind][key]
+    values["after.max_spat"] = report["max_spat"]
+    values["objective_final"] = cal.objective_final
+    for j in range(arm.n_joints):
+        for k, f in enumerate(FIELDS):
+            name = f"{f}{j + 1}"
+            if name in cal.uncertainty:
+                values[f"errors.{name}"] = float(cal.errors[j, k])
+    sigmas = {f"errors.{k}": v for k, v in cal.uncertainty.items()}
+    return plain(values), sigmas, list(cal.identifiability.identified)
+
+
+def _default_tolerance(name: str, sigmas: dict) -> dict:
+    if name.startswith("errors."):
+        return {"rtol": ERROR_RTOL, "atol": float(max(ERROR_ATOL_SIGMA * sigmas.get(name, 0.0), 1e-9))}
+    if name == "objective_final":
+        return {"rtol": STAT_RTOL, "atol": 1e-9}
+    return {"rtol": STAT_RTOL, "atol": STAT_ATOL_MM}
+
+
+def read_golden(path: Path) -> dict:
+    doc = load_yaml(path, ConfigError)
+    if not isinstance(doc, dict) or doc.get("format") != EXPECTED_FORMAT or doc.get("format_version") != 1:
+        raise ConfigError(f"expected format '{EXPECTED_FORMAT}' version 1", path=path, field="format",
+                          fix="regenerate it with 'ccmma regress DIR --update'")
+    allowed = {"format", "format_version", "calibrate", "identified", "values"}
+    unknown = sorted(set(doc) - allowed)
+    if unknown:
+        raise ConfigError(f"unknown key; allowed: {sorted(allowed)}", path=path, field=unknown[0])
+    values = doc.get("values")
+    if not isinstance(values, dict) or not values:
+        raise ConfigError("expected a mapping of name: {value, rtol, atol}", path=path, field="values")
+    for name, spec in values.items():
+        if not isinstance(spec, dict) or set(spec) != {"value", "rtol", "atol"} or not all(
+                isinstance(spec[k], int | float) and not isinstance(spec[k], bool) for k in spec):
+            raise ConfigError("expected {value: number, rtol: number, atol: number}", path=path,
+                              field=f"values.{name}")
+    recipe = doc.get("calibrate") or {}
+    if not isinstance(recipe, dict) or set(recipe) - {"seed", "config", "arm"}:
+        raise ConfigError("expected a mapping with seed, config, arm", path=path, field="calibrate")
+    return doc
+
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    got: float | None
+    expected: float | None
+    rtol: float
+    atol: float
+    ok: bool
+
+
+def compare(golden: dict, values: dict, identified: list[str]) -> list[Check]:
+    checks = []
+    expected_set = golden.get("identified")
+    if expected_set is not None:
+        same = set(expected_set) == set(identified)
+        checks.append(Check("identified", None, None, 0.0, 0.0, same))
+    for name, spec in golden["values"].items():
+        got = values.get(name)
+        ok = got is not None and bool(np.isfinite(got)) and abs(got - spec["value"]) <= (
+            spec["atol"] + spec["rtol"] * abs(spec["value"]))
+        checks.append(Check(name, got, float(spec["value"]), float(spec["rtol"]), float(spec["atol"]), ok))
+    return checks
+
+
+def regress(folder: str | os.PathLike, update: bool = False, progress=None) -> list[dict]:
+    """One row per session with a golden file (with --update: per session; goldens are
+    rewritten or created, tolerances kept)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ConfigError("not a folder", path=folder, fix="give the folder that holds the sessions")
+    rows = []
+    sessions = sorted(folder.glob("*.h5"))
+    for i, path in enumerate(sessions):
+        gpath = golden_path(path)
+        if progress is not None:
+            progress(i, len(sessions), path.name)
+        if not gpath.is_file() and not update:
+            continue
+        golden = read_golden(gpath) if gpath.is_file() else {"calibrate": {"seed": 0}, "values": {}}
+        recipe = golden.get("calibrate") or {"seed": 0}
+        values, sigmas, identified = measure(path, recipe)
+        if update:
+            old = golden.get("values") or {}
+            new_values = {}
+            for name, v in values.items():
+                tol = {k: old[name][k] for k in ("rtol", "atol")} if name in old else _default_tolerance(name, sigmas)
+                new_values[name] = {"value": v, **tol}
+            doc = {"format": EXPECTED_FORMAT, "format_version": 1,
+                   "calibrate": {"seed": int(recipe.get("seed", 0)), "config": recipe.get("config"),
+                                 "arm": recipe.get("arm")},
+                   "identified": identified, "values": new_values}
+            with atomic_output(gpath, force=True) as tmp:
+                tmp.write_text(yaml.safe_dump(plain(doc), sort_keys=False), encoding="utf-8")
+            golden = doc
+        checks = compare(golden, values, identified)
+        rows.append({"session": str(path), "golden": str(gpath), "ok": all(c.ok for c in checks),
+                     "checks": [c.__dict__ for c in checks], "updated": update,
+                     "failed": [c.name for c in checks if not c.ok]})
+    return rows

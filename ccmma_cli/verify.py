@@ -1,0 +1,167 @@
+"""Verification: apply a calibration to sessions it may not have been fitted on.
+
+For each session: MODEL.md §6 statistics before (nominal arm) and after (identified errors);
+a per-hole table in the manner of ASME B89.4.22's single-point articulation test (SPAT); the
+length errors grouped by nominal distance. Thresholds turn the numbers into a verdict.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from ccmma_cli.arm import ArmModel, arm_from_dict, errors_from_dict, load_yaml
+from ccmma_cli.errors import CalibrationError, ConfigError
+from ccmma_cli.objective import ErrorStats, Objective
+from ccmma_cli.result import read_document
+from ccmma_cli.session import Session, read_session, session_sha256
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Limits in mm; None means not checked."""
+
+    max_position_mean: float | None = None
+    max_position_max: float | None = None
+    max_length_max: float | None = None
+    max_spat: float | None = None   # the largest per-hole 2·RMS (SPAT) after calibration
+
+    def merged(self, other: Thresholds) -> Thresholds:
+        """Options given on the command line win over a spec file."""
+        return Thresholds(**{f.name: getattr(other, f.name) if getattr(other, f.name) is not None
+                             else getattr(self, f.name) for f in fields(self)})
+
+    def active(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+
+
+def load_thresholds(path: str | os.PathLike) -> Thresholds:
+    """A threshold spec (YAML): `format: ccmma-thresholds`, `format_version: 1`, and any of the
+    keys max_position_mean, max_position_max, max_length_max, max_spat (mm)."""
+    doc = load_yaml(Path(path), ConfigError)
+    names = {f.name for f in fields(Thresholds)}
+    if not isinstance(doc, dict) or doc.get("format") != "ccmma-thresholds":
+        raise ConfigError("expected a mapping with format: ccmma-thresholds", path=path, field="format")
+    if doc.get("format_version") != 1:
+        raise ConfigError(f"expected format_version 1, found {doc.get('format_version')!r}", path=path,
+                          field="format_version")
+    values = {}
+    for key, value in doc.items():
+        if key in ("format", "format_version"):
+            continue
+        if key not in names:
+            raise ConfigError(f"unknown key; allowed: {sorted(names)}", path=path, field=key)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+            raise ConfigError(f"expected a limit in mm > 0, found {value!r}", path=path, field=key)
+        values[key] = float(value)
+    return Thresholds(**values)
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationModel:
+    """What verify needs from a calibration document: the arm as used and the identified errors."""
+
+    arm: ArmModel
+    errors: np.ndarray      # (J, 5)
+    document: dict
+    source: str
+
+
+def load_calibration(path: str | os.PathLike) -> CalibrationModel:
+    doc = read_document(path)
+    try:
+        arm = arm_from_dict(doc.get("arm_config"), source=f"{path} (arm_config)")
+        errors = errors_from_dict(doc.get("errors"), arm.n_joints, source=f"{path} (errors)")
+    except ConfigError as exc:
+        raise CalibrationError(exc.detail, path=path, field=exc.field or "arm_config",
+                               fix="the calibration file is damaged; calibrate again") from exc
+    return CalibrationModel(arm=arm, errors=errors, document=doc, source=str(path))
+
+
+def spat_table(stats: ErrorStats, objective: Objective) -> list[dict]:
+    """Per hole group: samples, 2·RMS of the deviations from the centroid (n - 1 in the RMS),
+    max deviation, and the X / Y / Z (max - min) / 2 spreads, mm."""
+    d = objective.design
+    rows = []
+    for g in range(d.n_groups):
+        idx = d.order[d.group_start[g]:d.group_start[g + 1]]
+        p = stats.positions_mm[idx]
+        dev = p - stats.centroids_mm[g]
+        r = np.linalg.norm(dev, axis=1)
+        n = p.shape[0]
+        spread = (p.max(axis=0) - p.min(axis=0)) / 2
+        rows.append({"placement": int(d.group_placement[g]), "hole": int(d.group_hole[g]), "samples": int(n),
+                     "spat_2rms": float(2 * np.sqrt(np.sum(r ** 2) / (n - 1))), "max_deviation": float(r.max()),
+                     "spread_x": float(spread[0]), "spread_y": float(spread[1]), "spread_z": float(spread[2])})
+    return rows
+
+
+def length_by_distance(stats: ErrorStats, objective: Objective, decimals: int = 3) -> list[dict]:
+    """Length errors grouped by nominal distance (100, 200, ... mm): count, mean |error|,
+    max |error| and the mean signed error (a scale bias shows here)."""
+    d = objective.design
+    nominal = np.round(d.pair_dist_mm, decimals)
+    rows = []
+    for D in np.unique(nominal):
+        e = stats.length_errors_mm[nominal == D]
+        rows.append({"nominal_mm": float(D), "count": int(e.size), "mean": float(np.mean(np.abs(e))),
+                     "max": float(np.max(np.abs(e))), "mean_signed": float(np.mean(e))})
+    return rows
+
+
+def check_arm(cal: CalibrationModel, session: Session) -> None:
+    if cal.arm.name != session.arm_name or cal.arm.n_joints != session.n_joints:
+        raise CalibrationError(
+            f"the calibration is for arm '{cal.arm.name}' ({cal.arm.n_joints} joints) but the session was "
+            f"recorded with arm '{session.arm_name}' ({session.n_joints} reading columns)", path=session.source,
+            field="/ attr arm", fix="verify each session with a calibration of its own arm")
+
+
+def verify_session(cal: CalibrationModel, session: Session) -> dict:
+    """Before/after statistics, the SPAT table and the length table of one session (plain types)."""
+    check_arm(cal, session)
+    objective = Objective.from_session(cal.arm, session)
+    before = objective.stats(None)
+    after = objective.stats(cal.errors)
+    spat = spat_table(after, objective)
+    return {"session": session.source, "samples": session.n_samples,
+            "before": before.to_dict(), "after": after.to_dict(),
+            "improvement": {"position_mean": before.position.mean_mm / after.position.mean_mm,
+                            "length_max": before.length.max_mm / after.length.max_mm
+                            if after.length.count else float("nan")},
+            "spat": spat, "spat_before": spat_table(before, objective),
+            "max_spat": max(r["spat_2rms"] for r in spat),
+            "length_by_distance": length_by_distance(after, objective),
+            "length_by_distance_before": length_by_distance(before, objective)}
+
+
+def violations(report: dict, limits: Thresholds) -> list[dict]:
+    """Each exceeded limit: the metric, the session, the value and the limit."""
+    a = report["after"]
+    values = {"max_position_mean": a["position"]["mean"], "max_position_max": a["position"]["max"],
+              "max_length_max": a["length"]["max"], "max_spat": report["max_spat"]}
+    out = []
+    for key, limit in limits.active().items():
+        v = values[key]
+        if not v <= limit:
+            out.append({"metric": key.removeprefix("max_"), "limit_option": "--" + key.replace("_", "-"),
+                        "session": report["session"], "value": float(v), "limit": float(limit)})
+    return out
+
+
+def fitted_session(cal: CalibrationModel) -> tuple[Session, str | None]:
+    """The session a calibration was fitted on, found by its recorded path; the warning (or None)
+    says whether its SHA-256 still matches."""
+    info = cal.document.get("session") or {}
+    path = info.get("path")
+    if not path or not Path(path).is_file():
+        raise CalibrationError(f"the session it was fitted on ({path or 'no path recorded'}) is not there",
+                               path=cal.source, field="session.path",
+                               fix="name the session(s) to verify on the command line")
+    warning = None
+    if session_sha256(path) != info.get("sha256"):
+        warning = f"{path} has changed since the calibration (SHA-256 differs)"
+    return read_session(path), warning
