@@ -93,48 +93,105 @@ def positions_population(trig, jtype, nominal, errors, tool, consts, out):
 
 
 @njit(cache=True, parallel=True)
-def objective_population(trig, jtype, nominal, errors, tool, group_start, pair_a, pair_b,
-                         pair_dist_mm, pair_weight, consts, centroids, out):
+def objective_population(trig_t, jtype, nominal, errors, tool, group_start, pair_a, pair_b,
+                         pair_dist_mm, pair_weight, consts, centroids, block, out):
     """Distance error objective F (MODEL.md §4) for a population.
 
-    Samples must be sorted by group (one group = one hole of one placement): group g holds
-    samples group_start[g] .. group_start[g+1]-1. pair_* list the hole pairs of each placement
-    (indices into groups), their certified distance and weight n_a n_b / (n_a + n_b).
-    consts (P, J, 12) and centroids (P, G, 3) are scratch; out (P,) receives F.
+    trig_t (J, 2, N): the readings' (cos q, sin q) / (q, 0), joint-major so that one joint's
+    values are contiguous over samples. Samples must be sorted by group (one group = one hole of
+    one placement): group g holds samples group_start[g] .. group_start[g+1]-1. pair_* list the
+    hole pairs of each placement (indices into groups), their certified distance and weight
+    n_a n_b / (n_a + n_b). consts (P, J, 12), centroids (P, G, 3) and block (P, 3, B) are
+    scratch; out (P,) receives F.
 
-    The repeatability term is accumulated per group about the group's first sample (a shift of
-    millimetres at most), so the sum of squares does not cancel catastrophically the way the
-    textbook sum(|p|^2) - n|c|^2 would with coordinates of a metre.
+    Samples are pushed through the chain B at a time, joint by joint, so that the innermost loop
+    runs over samples with the joint's constants in registers: LLVM vectorizes it (about 2x
+    faster than one sample at a time through all joints). The repeatability term is accumulated
+    per group about the group's first sample (a shift of millimetres at most), so the sum of
+    squares does not cancel catastrophically the way sum(|p|^2) - n|c|^2 would with coordinates
+    of a metre.
     """
     P = errors.shape[0]
     G = group_start.shape[0] - 1
     K = pair_a.shape[0]
+    J = jtype.shape[0]
+    B = block.shape[2]
     for i in prange(P):
         C = consts[i]
         _joint_constants(nominal, errors[i], C)
+        xs = block[i, 0]
+        ys = block[i, 1]
+        zs = block[i, 2]
         F = 0.0
         for g in range(G):
             s0 = group_start[g]
             s1 = group_start[g + 1]
-            ox, oy, oz = _probe(s0, trig, jtype, C, tool)
-            s1x = 0.0
-            s1y = 0.0
-            s1z = 0.0
-            s2 = 0.0
-            for n in range(s0 + 1, s1):
-                x, y, z = _probe(n, trig, jtype, C, tool)
-                dx = x - ox
-                dy = y - oy
-                dz = z - oz
-                s1x += dx
-                s1y += dy
-                s1z += dz
-                s2 += dx * dx + dy * dy + dz * dz
+            ox = 0.0
+            oy = 0.0
+            oz = 0.0
+            a1x = 0.0
+            a1y = 0.0
+            a1z = 0.0
+            a2 = 0.0
+            for b in range(s0, s1, B):
+                nb = min(B, s1 - b)
+                for k in range(nb):
+                    xs[k] = tool[0]
+                    ys[k] = tool[1]
+                    zs[k] = tool[2]
+                for j in range(J - 1, -1, -1):
+                    c0 = C[j, 0]
+                    c1 = C[j, 1]
+                    c2 = C[j, 2]
+                    c3 = C[j, 3]
+                    c4 = C[j, 4]
+                    c5 = C[j, 5]
+                    c6 = C[j, 6]
+                    c7 = C[j, 7]
+                    c8 = C[j, 8]
+                    t0 = C[j, 9]
+                    t1 = C[j, 10]
+                    t2 = C[j, 11]
+                    cq = trig_t[j, 0]
+                    if jtype[j] == REVOLUTE:
+                        sq = trig_t[j, 1]
+                        for k in range(nb):
+                            x = xs[k]
+                            y = ys[k]
+                            z = zs[k]
+                            nx = c0 * x + c1 * y + c2 * z + t0
+                            ny = c3 * x + c4 * y + c5 * z + t1
+                            nz = c6 * x + c7 * y + c8 * z + t2
+                            c = cq[b + k]
+                            s = sq[b + k]
+                            xs[k] = c * nx - s * ny
+                            ys[k] = s * nx + c * ny
+                            zs[k] = nz
+                    else:
+                        for k in range(nb):
+                            x = xs[k]
+                            y = ys[k]
+                            z = zs[k]
+                            xs[k] = c0 * x + c1 * y + c2 * z + t0
+                            ys[k] = c3 * x + c4 * y + c5 * z + t1
+                            zs[k] = c6 * x + c7 * y + c8 * z + t2 + cq[b + k]
+                if b == s0:
+                    ox = xs[0]
+                    oy = ys[0]
+                    oz = zs[0]
+                for k in range(nb):
+                    dx = xs[k] - ox
+                    dy = ys[k] - oy
+                    dz = zs[k] - oz
+                    a1x += dx
+                    a1y += dy
+                    a1z += dz
+                    a2 += dx * dx + dy * dy + dz * dz
             cnt = s1 - s0
-            F += s2 - (s1x * s1x + s1y * s1y + s1z * s1z) / cnt
-            centroids[i, g, 0] = ox + s1x / cnt
-            centroids[i, g, 1] = oy + s1y / cnt
-            centroids[i, g, 2] = oz + s1z / cnt
+            F += a2 - (a1x * a1x + a1y * a1y + a1z * a1z) / cnt
+            centroids[i, g, 0] = ox + a1x / cnt
+            centroids[i, g, 1] = oy + a1y / cnt
+            centroids[i, g, 2] = oz + a1z / cnt
         for k in range(K):
             a = pair_a[k]
             b = pair_b[k]

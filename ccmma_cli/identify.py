@@ -176,18 +176,40 @@ def analyse(objective: Objective, errors, tolerance: float, exclude=()) -> Ident
                            condition_number=cond, tolerance=float(tolerance), strength=strength)
 
 
-def uncertainty(objective: Objective, errors, free_index, objective_value: float):
-    """Gauss-Newton standard uncertainties of the free parameters (their own units) and the
-    degrees of freedom used: s^2 (J^T J)^-1 with s^2 = F / (m - n - 3G), where the 3G removes
-    the centroids estimated from the data (one per hole group) and J is rigid-projected."""
+def uncertainty(objective: Objective, errors, free_index, objective_value: float | None = None):
+    """Standard uncertainties of the free parameters (their own units): (sigma (n,), dof, cov).
+
+    The residuals are not independent: every e_r of a hole shares its centroid and the 45 length
+    residuals of a 10-hole board come from 10 centroids, so s^2 (J^T J)^-1 underestimates the
+    length parameters by about sqrt(h / 2) (measured: 2x for l2 over 200 simulated sessions).
+    ccmma propagates the probe-position noise instead: with r = r(p) and p = p_true + noise of
+    variance s^2 per coordinate, cov = s^2 H (A^T J)^T (A^T J) H, H = (J^T J)^-1, A = dr/dp.
+    A^T J is the e-part of J (already centred per hole) plus, for every sample of hole g, the
+    same 3 x n block T_g from the length residuals, so (A^T J)^T (A^T J) = J_e^T J_e +
+    sum_g n_g T_g^T T_g. s^2 = sum |e_r|^2 / (3N - 3G), the within-hole scatter (dof = 3N - 3G).
+    J is the rigid-projected Jacobian, as in the rank analysis. `objective_value` is unused and
+    kept for callers that pass it."""
     errors = np.asarray(errors, dtype=np.float64).ravel()
-    J = jacobian(objective, errors, free_index)
+    free = np.asarray(free_index, dtype=np.int64)
+    d = objective.design
+    N = objective.n_samples
+    J = jacobian(objective, errors, free)
     J = project_rigid(J, rotation_nuisance(objective, errors))
-    m, n = J.shape
-    dof = m - n - 3 * objective.design.n_groups
-    if dof <= 0:
+    n = J.shape[1]
+    st = objective.stats(errors)
+    dof = 3 * N - 3 * d.n_groups
+    if dof <= 0 or n == 0:
         return np.full(n, np.nan), dof, np.full((n, n), np.nan)
-    s2 = objective_value / dof
-    JtJ = J.T @ J
-    cov = s2 * np.linalg.pinv(JtJ)
+    s2 = float(np.sum(st.position_errors_mm ** 2)) / dof
+    J_e = J[: 3 * N]
+    J_l = J[3 * N:]
+    diff = st.centroids_mm[d.pair_a] - st.centroids_mm[d.pair_b]
+    u = diff / np.linalg.norm(diff, axis=1, keepdims=True)                   # (K, 3)
+    contrib = np.sqrt(d.pair_weight)[:, None, None] * u[:, :, None] * J_l[:, None, :]   # (K, 3, n)
+    T = np.zeros((d.n_groups, 3, n))
+    np.add.at(T, d.pair_a, contrib / d.group_count[d.pair_a][:, None, None])
+    np.add.at(T, d.pair_b, -contrib / d.group_count[d.pair_b][:, None, None])
+    meat = J_e.T @ J_e + np.einsum("g,gin,gim->nm", d.group_count.astype(float), T, T)
+    H = np.linalg.pinv(J.T @ J)
+    cov = s2 * H @ meat @ H
     return np.sqrt(np.clip(np.diag(cov), 0.0, None)), dof, cov

@@ -17,6 +17,8 @@ from ccmma_cli.arm import ArmModel
 from ccmma_cli.errors import CalibrationError
 from ccmma_cli.kinematics import as_population, joint_types, positions_population, reading_trig
 
+BLOCK = 128  # samples pushed through the chain together in the kernel (measured: 64-128 best)
+
 
 @dataclass(frozen=True, eq=False)
 class Design:
@@ -127,7 +129,8 @@ class Objective:
         readings = np.asarray(readings, dtype=np.float64)
         self.readings = readings
         self.n_samples = int(readings.shape[0])
-        self._trig_sorted = np.ascontiguousarray(reading_trig(arm, readings)[self.design.order])
+        # joint-major (J, 2, N) in group order: one joint's values contiguous over samples
+        self._trig_t = np.ascontiguousarray(reading_trig(arm, readings)[self.design.order].transpose(1, 2, 0))
         self._jtype = joint_types(arm)
         self._nominal = np.ascontiguousarray(arm.nominal.ravel())
         self._tool = np.ascontiguousarray(arm.tool_mm, dtype=np.float64)
@@ -146,18 +149,18 @@ class Objective:
         buf = self._scratch.get(P)
         if buf is None:
             J, G = self.arm.n_joints, self.design.n_groups
-            buf = (np.empty((P, J, 12)), np.empty((P, G, 3)), np.empty(P))
+            buf = (np.empty((P, J, 12)), np.empty((P, G, 3)), np.empty((P, 3, BLOCK)), np.empty(P))
             self._scratch = {P: buf}  # keep one size: populations are evaluated at one P
         return buf
 
     def evaluate(self, errors) -> np.ndarray:
         """(P, 5J) error vectors -> (P,) objective values (a fresh array)."""
         pop = as_population(self.arm, errors)
-        consts, cents, out = self._buffers(pop.shape[0])
+        consts, cents, block, out = self._buffers(pop.shape[0])
         d = self.design
-        _kernels.objective_population(self._trig_sorted, self._jtype, self._nominal, pop, self._tool,
+        _kernels.objective_population(self._trig_t, self._jtype, self._nominal, pop, self._tool,
                                       d.group_start, d.pair_a, d.pair_b, d.pair_dist_mm,
-                                      d.pair_weight, consts, cents, out)
+                                      d.pair_weight, consts, cents, block, out)
         return out.copy()
 
     def positions(self, errors) -> np.ndarray:
