@@ -17,6 +17,8 @@ from ccmma_cli.polish import PolishResult, polish
 from ccmma_cli.session import Session
 from ccmma_cli.settings import OptimizerConfig
 
+CHI3_MEDIAN = 1.5382  # median of the norm of a 3-D standard normal vector
+
 
 @dataclass(frozen=True, eq=False)
 class Calibration:
@@ -28,11 +30,12 @@ class Calibration:
     identifiability_start: identify.Identifiability    # at the nominal arm (the one searched)
     uncertainty: dict                       # identified name -> standard uncertainty (mm / rad)
     dof: int
-    before: ErrorStats
+    before: ErrorStats                      # on the samples used (outliers excluded)
     after: ErrorStats
     objective_start: float
     objective_gsaa: float
     objective_polish: float | None
+    objective_final: float
     gsaa: SolverResult
     polish: PolishResult | None
     seed: int
@@ -40,12 +43,12 @@ class Calibration:
     lower: np.ndarray                       # (n_free,) search box of the identified set
     upper: np.ndarray
     wall_s: float
-    design: Design
+    design: Design                          # of the samples used
+    used: np.ndarray                        # (N,) bool: sample used in the final fit
+    rejection_enabled: bool = True
+    excluded: tuple[dict, ...] = ()         # {index, placement, hole, error_mm} per excluded sample
+    warnings: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
-
-    @property
-    def objective_final(self) -> float:
-        return self.objective_polish if self.objective_polish is not None else self.objective_gsaa
 
     @property
     def improvement(self) -> dict:
@@ -56,39 +59,98 @@ class Calibration:
                 "length_max": ratio(self.before.length.max_mm, self.after.length.max_mm)}
 
 
+def session_warnings(arm: ArmModel, session: Session) -> list[str]:
+    """Operator mistakes that do not stop a calibration but weaken it."""
+    out = []
+    for p in np.unique(session.placement):
+        holes = np.unique(session.hole[session.placement == p])
+        if holes.size == 1:
+            out.append(f"placement {int(p)} has only one hole ({int(np.sum(session.placement == p))} samples): "
+                       "it adds repeatability but no length information")
+    for j in range(arm.n_joints):
+        lo, hi = arm.ranges[j]
+        col = session.readings[:, j]
+        outside = int(np.count_nonzero((col < lo) | (col > hi)))
+        if outside:
+            unit = "deg" if arm.joint_types[j] == "revolute" else "mm"
+            k = np.rad2deg if unit == "deg" else float
+            out.append(f"joint {j + 1} ({arm.joint_names[j]}): {outside} reading(s) outside the arm's range "
+                       f"[{k(lo):g}, {k(hi):g}] {unit}")
+    return out
+
+
+def robust_outliers(errors_mm: np.ndarray, design: Design, k_sigma: float) -> np.ndarray:
+    """(N,) bool: |e_r| > k_sigma * sigma_g, sigma_g = median |e| of the hole / CHI3_MEDIAN.
+    Positions in `design` order are the Objective's original order. A hole keeps 3 samples."""
+    flag = np.zeros(errors_mm.shape[0], dtype=bool)
+    for g in range(design.n_groups):
+        idx = design.order[design.group_start[g]:design.group_start[g + 1]]
+        e = errors_mm[idx]
+        sigma = np.median(e) / CHI3_MEDIAN
+        bad = e > k_sigma * sigma
+        room = max(0, idx.size - 3)
+        if bad.sum() > room:
+            bad[:] = False
+            bad[np.argsort(e)[::-1][:room]] = True
+        flag[idx[bad]] = True
+    return flag
+
+
 def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: int = 0,
-              do_polish: bool | None = None, callback: Callable | None = None) -> Calibration:
+              do_polish: bool | None = None, callback: Callable | None = None, reject: bool | None = None,
+              force_arm: bool = False) -> Calibration:
     """Identify the arm's errors from a session (MODEL.md §4-7): rank analysis at the nominal
-    arm, GSAA over the identified set inside the config's bounds, LM polish, rank analysis again
-    at the solution (re-polished without any parameter that no longer passes), uncertainties."""
+    arm, GSAA over the identified set inside the config's bounds, LM polish; then outlier
+    rejection rounds (refit without them), the rank analysis again at the solution
+    (re-polished without any parameter that no longer passes), uncertainties."""
     t0 = time.perf_counter()
     if session.n_joints != arm.n_joints:
         raise CalibrationError(f"the session has {session.n_joints} reading columns but the arm "
                                f"'{arm.name}' has {arm.n_joints} joints", path=session.source,
                                field="/readings", fix="pass the arm the session was recorded with (--arm)")
+    if session.arm_name != arm.name and not force_arm:
+        raise CalibrationError(f"the session was recorded with arm '{session.arm_name}', not '{arm.name}'",
+                               path=session.source, field="/ attr arm",
+                               fix="pass the session's own arm, or --force-arm if the names differ but the arm is "
+                                   "the same")
     do_polish = config.polish.enabled if do_polish is None else do_polish
-    objective = Objective.from_session(arm, session)
+    reject = config.rejection.enabled if reject is None else reject
+    warnings = session_warnings(arm, session)
+    N = session.n_samples
+
+    def objective_for(keep):
+        return Objective(arm, session.readings[keep], session.hole[keep], session.placement[keep],
+                         session.board_positions_mm)
+
+    used = np.ones(N, dtype=bool)
+    objective = objective_for(used)
     n = objective.n_params
     zero = np.zeros(n)
-    before = objective.stats(zero)
     start = identify.analyse(objective, zero, config.tolerance)
     if start.rank == 0:
         raise CalibrationError("no parameter error is identifiable from this session", path=session.source,
                                fix="record more poses per hole, more holes or another placement (see ccmma plan)")
     free = start.free_index
     half = config.bounds.half_widths(arm.n_joints)[free]
-
-    def population_objective(x):
-        pop = np.zeros((x.shape[0], n))
-        pop[:, free] = x
-        return objective.evaluate(pop)
-
     rng = np.random.default_rng(seed)
-    solver = Gsaa(population_objective, -half, half, config.gsaa, rng, x0=np.zeros(free.size))
-    gsaa_result = solver.solve(callback=callback)
+
+    def run_gsaa(obj):
+        def population_objective(x):
+            pop = np.zeros((x.shape[0], n))
+            pop[:, free] = x
+            return obj.evaluate(pop)
+        return Gsaa(population_objective, -half, half, config.gsaa, rng, x0=np.zeros(free.size)).solve(callback)
+
+    def merge(a: PolishResult | None, b: PolishResult) -> PolishResult:
+        if a is None:
+            return b
+        return PolishResult(x=b.x, fun=b.fun, nfev=a.nfev + b.nfev, njev=a.njev + b.njev, message=b.message,
+                            wall_s=a.wall_s + b.wall_s)
+
+    notes = []
+    gsaa_result = run_gsaa(objective)
     x = zero.copy()
     x[free] = gsaa_result.x
-    notes = []
     pol = None
     if do_polish:
         pol = polish(objective, x, free, config.polish)
@@ -96,6 +158,32 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
             x = pol.x
         else:
             notes.append("the polish ended above the GSAA result; the GSAA result is kept")
+
+    excluded_idx = np.zeros(0, dtype=np.int64)
+    if reject:
+        budget = int(np.floor(config.rejection.max_fraction * N))
+        for _ in range(config.rejection.max_rounds):
+            idx_used = np.flatnonzero(used)
+            st = objective.stats(x)
+            flag = robust_outliers(st.position_errors_mm, objective.design, config.rejection.k_sigma)
+            room = budget - excluded_idx.size
+            if not flag.any() or room <= 0:
+                break
+            cand = np.flatnonzero(flag)
+            cand = cand[np.argsort(st.position_errors_mm[cand])[::-1][:room]]
+            excluded_idx = np.concatenate([excluded_idx, idx_used[cand]])
+            used[idx_used[cand]] = False
+            objective = objective_for(used)
+            if do_polish:
+                pol = merge(pol, polish(objective, x, free, config.polish))
+                x = pol.x
+            else:
+                gsaa_result = run_gsaa(objective)
+                x[free] = gsaa_result.x
+        if excluded_idx.size and excluded_idx.size >= budget:
+            notes.append(f"outlier rejection stopped at its limit of {budget} samples "
+                         f"({config.rejection.max_fraction:.0%}); more may be bad")
+
     final = identify.analyse(objective, x, config.tolerance)
     if set(final.identified) != set(start.identified):
         dropped = sorted(set(start.identified) - set(final.identified), key=arm.parameter_names.index)
@@ -106,19 +194,27 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
         if added:
             notes.append(f"identifiable at the solution, added: {', '.join(added)}")
         if do_polish:
-            pol2 = polish(objective, x, final.free_index, config.polish)
-            pol = PolishResult(x=pol2.x, fun=pol2.fun, nfev=pol.nfev + pol2.nfev, njev=pol.njev + pol2.njev,
-                               message=pol2.message, wall_s=pol.wall_s + pol2.wall_s)
+            pol = merge(pol, polish(objective, x, final.free_index, config.polish))
             x = pol.x
     F_final = float(objective.evaluate(x[None, :])[0])
-    sigma, dof, _ = identify.uncertainty(objective, x, final.free_index, F_final)
+    # every objective reported is on the samples finally used, so that they compare
+    x_gsaa = zero.copy()
+    x_gsaa[free] = gsaa_result.x
+    F_gsaa = float(objective.evaluate(x_gsaa[None, :])[0])
+    sigma, dof, _ = identify.uncertainty(objective, x, final.free_index)
     names = arm.parameter_names
     uncertainty = {names[k]: float(s) for k, s in zip(final.free_index, sigma, strict=True)}
     after = objective.stats(x)
+    before = objective.stats(zero)
+    full_after = objective_for(np.ones(N, dtype=bool)).stats(x) if excluded_idx.size else after
+    excluded = tuple({"index": int(i), "placement": int(session.placement[i]), "hole": int(session.hole[i]),
+                      "error_mm": float(full_after.position_errors_mm[i])} for i in np.sort(excluded_idx))
     return Calibration(arm=arm, errors=x.reshape(arm.n_joints, 5), identifiability=final,
                        identifiability_start=start, uncertainty=uncertainty, dof=int(dof), before=before,
                        after=after, objective_start=float(before.objective),
-                       objective_gsaa=float(gsaa_result.fun),
-                       objective_polish=None if pol is None else F_final, gsaa=gsaa_result, polish=pol,
+                       objective_gsaa=F_gsaa, objective_polish=None if pol is None else F_final,
+                       objective_final=F_final, gsaa=gsaa_result, polish=pol,
                        seed=int(seed), config=config, lower=-half, upper=half,
-                       wall_s=time.perf_counter() - t0, design=objective.design, notes=tuple(notes))
+                       wall_s=time.perf_counter() - t0, design=objective.design, used=used.copy(),
+                       rejection_enabled=bool(reject), excluded=excluded, warnings=tuple(warnings),
+                       notes=tuple(notes))

@@ -217,6 +217,16 @@ def _render_calibration(doc: dict, yaml_path: Path, h5_path: Path) -> None:
               f"after polish {pol}; seed {o['seed']}")
     for note in o["notes"]:
         out.print(f"note: {note}")
+    rej = doc["rejection"]
+    if rej["excluded"]:
+        t = Table(title=f"excluded as outliers ({len(rej['excluded'])}; rule: {rej['rule']})")
+        for c in ("sample", "placement", "hole", "position error, mm"):
+            t.add_column(c, justify="right")
+        for e in rej["excluded"]:
+            t.add_row(str(e["index"]), str(e["placement"]), str(e["hole"]), _fmt(e["error_mm"]))
+        out.print(t)
+    elif rej["enabled"]:
+        out.print("outlier rejection: no sample excluded")
     err.print(f"wrote {yaml_path} and {h5_path}")
 
 
@@ -231,6 +241,9 @@ def calibrate(
     as_json: Annotated[bool, typer.Option("--json", help="Print the result document as JSON.")] = False,
     force: Annotated[bool, typer.Option(help="Overwrite existing outputs.")] = False,
     no_polish: Annotated[bool, typer.Option("--no-polish", help="GSAA alone, no LM polish.")] = False,
+    no_reject: Annotated[bool, typer.Option("--no-reject", help="Keep every sample (no outlier rejection).")] = False,
+    force_arm: Annotated[bool, typer.Option("--force-arm", help="Accept an --arm whose name differs from the "
+                                            "session's arm attribute.")] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
 ):
     """Identify the arm's parameter errors from a session (GSAA, then Levenberg-Marquardt)."""
@@ -249,8 +262,10 @@ def calibrate(
         with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                       TimeElapsedColumn(), console=err, disable=quiet, transient=True) as progress:
             task = progress.add_task("GSAA", total=cfg.gsaa.generations)
-            cal = run(model, s, cfg, seed=seed, do_polish=not no_polish,
+            cal = run(model, s, cfg, seed=seed, do_polish=not no_polish, reject=not no_reject, force_arm=force_arm,
                       callback=_progress_callback(progress, task))
+        for w in cal.warnings:
+            err.print(f"warning: {w}")
         yaml_path, h5_path, doc = write_calibration(name, cal, s, session_sha256(session), force=force)
         if as_json:
             _print_json(doc)

@@ -104,10 +104,19 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
                            zip(cal.identifiability_start.free_index, cal.lower, cal.upper, strict=True)},
             "notes": list(cal.notes),
         },
+        "rejection": {
+            "enabled": cal.rejection_enabled,
+            "rule": (f"|e| > {cal.config.rejection.k_sigma:g} x median |e| of its hole / 1.5382, at most "
+                     f"{cal.config.rejection.max_fraction:.0%} of the samples, "
+                     f"{cal.config.rejection.max_rounds} rounds"),
+            "excluded": list(cal.excluded),
+        },
+        "warnings": list(cal.warnings),
         "session": {
             "path": str(Path(session.source).resolve()) if session.source else "",
             "sha256": session_sha256,
             "samples": session.n_samples,
+            "samples_used": int(cal.used.sum()),
             "placements": int(np.unique(session.placement).size),
             "holes": int(np.unique(np.stack([session.placement, session.hole], 1), axis=0).shape[0]),
             "hole_pairs": int(cal.after.length.count),
@@ -158,6 +167,9 @@ def _write_h5(path: Path, doc_yaml: str, cal: Calibration) -> None:
         f["groups/placement"] = d.group_placement
         f["groups/hole"] = d.group_hole
         f["groups/count"] = d.group_count
+        f["used"] = cal.used
+        f["excluded/index"] = np.array([e["index"] for e in cal.excluded], dtype=np.int64)
+        f["excluded/error_mm"] = np.array([e["error_mm"] for e in cal.excluded], dtype=np.float64)
         h = f.create_group("history")
         for k, v in cal.gsaa.history.items():
             h[k] = np.asarray(v)

@@ -410,6 +410,16 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
     # --- values -----------------------------------------------------------------------------
     readings = np.ascontiguousarray(readings_ds[()], dtype=np.float64)
     _check_finite(readings, path, "/readings", "sample")
+    for j, u in enumerate(units):
+        # An encoder reading beyond one turn in a column declared rad is almost always degrees
+        # logged as radians (a 30 deg reading looks like 30 rad); nothing sensible can follow.
+        col = readings[:, j]
+        if u == "rad" and np.any(np.abs(col) > 2 * np.pi):
+            i = int(np.argmax(np.abs(col) > 2 * np.pi))
+            raise SessionError(f"column {j + 1} is declared 'rad' but holds {col[i]:g} at sample {i} "
+                               f"({int(np.sum(np.abs(col) > 2 * np.pi))} value(s) beyond 2*pi): these look like "
+                               "degrees logged as radians", path=path, field=f"/readings attr units[{j}]",
+                               fix="set this column's unit to 'deg' if the log is in degrees")
     deg = np.array([u == "deg" for u in units], dtype=bool)
     if deg.any():
         readings[:, deg] = np.deg2rad(readings[:, deg])

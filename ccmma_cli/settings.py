@@ -43,17 +43,30 @@ class PolishSettings:
 
 
 @dataclass(frozen=True)
+class RejectionSettings:
+    """After a first fit, a sample whose position error exceeds k_sigma robust sigmas of its hole
+    (sigma = median |e| / 1.5382, the median of a 3-D normal's norm) is excluded and the fit
+    repeated, at most max_rounds times and max_fraction of the samples; a hole keeps >= 3."""
+
+    enabled: bool = True
+    k_sigma: float = 6.0
+    max_fraction: float = 0.05
+    max_rounds: int = 3
+
+
+@dataclass(frozen=True)
 class OptimizerConfig:
     bounds: Bounds = field(default_factory=Bounds)
     gsaa: GsaaSettings = field(default_factory=GsaaSettings)
     polish: PolishSettings = field(default_factory=PolishSettings)
+    rejection: RejectionSettings = field(default_factory=RejectionSettings)
     tolerance: float = 0.01
     source: str = "<defaults>"
 
     def to_dict(self) -> dict:
         return {"format": OPTIMIZER_FORMAT, "format_version": OPTIMIZER_FORMAT_VERSION,
                 "bounds": dataclasses.asdict(self.bounds), "gsaa": dataclasses.asdict(self.gsaa),
-                "polish": dataclasses.asdict(self.polish),
+                "polish": dataclasses.asdict(self.polish), "rejection": dataclasses.asdict(self.rejection),
                 "identifiability": {"tolerance": self.tolerance}}
 
 
@@ -91,7 +104,7 @@ def optimizer_from_dict(doc, source: str = "<dict>") -> OptimizerConfig:
     if not isinstance(doc, dict):
         raise ConfigError("expected a YAML mapping at the top level", path=path,
                           fix="start the file with 'format: ccmma-optimizer'")
-    allowed = {"format", "format_version", "bounds", "gsaa", "polish", "identifiability"}
+    allowed = {"format", "format_version", "bounds", "gsaa", "polish", "rejection", "identifiability"}
     unknown = sorted(set(map(str, doc)) - allowed)
     if unknown:
         raise ConfigError(f"unknown key; allowed: {sorted(allowed)}", path=path, field=unknown[0],
@@ -115,6 +128,12 @@ def optimizer_from_dict(doc, source: str = "<dict>") -> OptimizerConfig:
         if not 0 <= getattr(gsaa, key) <= 1:
             raise ConfigError("expected a probability in [0, 1]", path=path, field=f"gsaa.{key}")
     polish = _section(PolishSettings, doc.get("polish"), path, "polish")
+    rejection = _section(RejectionSettings, doc.get("rejection"), path, "rejection")
+    if not 0 <= rejection.max_fraction < 0.5:
+        raise ConfigError("expected a fraction in [0, 0.5)", path=path, field="rejection.max_fraction")
+    if rejection.k_sigma < 2:
+        raise ConfigError("expected k_sigma >= 2 (smaller rejects ordinary noise)", path=path,
+                          field="rejection.k_sigma")
     ident = doc.get("identifiability") or {}
     if not isinstance(ident, dict) or set(ident) - {"tolerance"}:
         raise ConfigError("expected a mapping with the key 'tolerance'", path=path, field="identifiability")
@@ -122,7 +141,8 @@ def optimizer_from_dict(doc, source: str = "<dict>") -> OptimizerConfig:
     if isinstance(tol, bool) or not isinstance(tol, int | float) or not 0 < tol < 1:
         raise ConfigError(f"expected a number in (0, 1), found {tol!r}", path=path,
                           field="identifiability.tolerance")
-    return OptimizerConfig(bounds=bounds, gsaa=gsaa, polish=polish, tolerance=float(tol), source=source)
+    return OptimizerConfig(bounds=bounds, gsaa=gsaa, polish=polish, rejection=rejection, tolerance=float(tol),
+                           source=source)
 
 
 def load_optimizer(name_or_path: str | os.PathLike | None) -> OptimizerConfig:

@@ -25,5 +25,10 @@ polish:
   enabled: true           # Levenberg-Marquardt from the GSAA result (--no-polish turns it off)
   max_nfev: 200
   ftol: 1.0e-12
+rejection:                # outliers (a needle that slipped out of its hole); --no-reject turns it off
+  enabled: true
+  k_sigma: 6.0            # exclude |e| > k_sigma * median(|e| of its hole) / 1.5382
+  max_fraction: 0.05      # never more than this fraction of the samples
+  max_rounds: 3           # fit, exclude, refit ... at most this many times
 identifiability:
   tolerance: 0.01         # |R_kk| / |R_00| of the scaled, rigid-projected Jacobian

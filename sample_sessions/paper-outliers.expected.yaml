@@ -39,66 +39,66 @@ values:
     rtol: 0.02
     atol: 2.0e-05
   after.position.max:
-    value: 3.840898591939193
+    value: 3.842873762504349
     rtol: 0.02
     atol: 2.0e-05
   after.position.mean:
-    value: 0.06739263781337743
+    value: 0.0653539585288974
     rtol: 0.02
     atol: 2.0e-05
   after.position.std:
-    value: 0.29599943005152046
+    value: 0.2966302306014973
     rtol: 0.02
     atol: 2.0e-05
   after.length.max:
-    value: 0.06962296312235594
+    value: 0.0694406421927738
     rtol: 0.02
     atol: 2.0e-05
   after.length.mean:
-    value: 0.016202751842069714
+    value: 0.016177059516831745
     rtol: 0.02
     atol: 2.0e-05
   after.length.std:
-    value: 0.024218918513700633
+    value: 0.02492148784065162
     rtol: 0.02
     atol: 2.0e-05
   after.max_spat:
-    value: 1.5451712335084908
+    value: 1.547840482105329
     rtol: 0.02
     atol: 2.0e-05
   objective_final:
-    value: 47.03393594001799
+    value: 0.41234840099322567
     rtol: 0.02
     atol: 1.0e-09
   errors.l2:
-    value: 0.16051890412242517
+    value: 0.1631686706332902
     rtol: 0.02
     atol: 0.0010260710429409296
   errors.alpha2:
-    value: 0.003063875187707558
+    value: 0.003051843005746045
     rtol: 0.02
     atol: 1.68449528552932e-06
   errors.l3:
-    value: -0.03787820114734457
+    value: -0.037457302820400856
     rtol: 0.02
     atol: 0.000839253979563379
   errors.alpha3:
-    value: 0.0016045062163621772
+    value: 0.0015244904419168615
     rtol: 0.02
     atol: 7.048992419473032e-06
   errors.beta3:
-    value: -0.0008859839917300008
+    value: -0.000871139845931326
     rtol: 0.02
     atol: 8.734635941315285e-06
   errors.theta3:
-    value: -0.0002255288156268776
+    value: -0.00023124223025504517
     rtol: 0.02
     atol: 1.9522789156792092e-06
   errors.l4:
-    value: 0.325022916744341
+    value: 0.3302034242371305
     rtol: 0.02
     atol: 0.0008058840348828746
   errors.theta4:
-    value: 0.0017984169878921142
+    value: 0.0018113202948262398
     rtol: 0.02
     atol: 5.82722826588863e-06
