@@ -13,6 +13,7 @@ from typing import Annotated
 import numpy as np
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
@@ -36,7 +37,9 @@ def _edge():
     except CcmmaError as exc:
         if _state["debug"]:
             raise
-        err.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False)
+        # the message quotes file names, CSV cells and column names: print it literally, so that
+        # brackets in them are not read as rich markup (a '[/]' would crash the printer)
+        err.print(f"[bold red]error:[/] {escape(str(exc))}", markup=True, highlight=False)
         raise typer.Exit(exc.exit_code) from None
     except KeyboardInterrupt:
         if _state["debug"]:
@@ -374,6 +377,178 @@ def regress(
             out.print(t)
     if not all(r["ok"] for r in rows):
         raise typer.Exit(1)
+
+
+# ------------------------------------------------------------------------------------ import-csv / measure
+
+def _check_angle_unit(angle_unit: str) -> None:
+    if angle_unit not in ("rad", "deg"):
+        raise typer.BadParameter("expected rad or deg", param_hint="--angle-unit")
+
+
+@app.command("import-csv")
+def import_csv(
+    log: Annotated[Path, typer.Argument(help="CSV log: a header (hole, [placement], [time], one column per "
+                                             "joint named as in the arm config), one row per sample.")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write (.h5).")],
+    arm: Annotated[str, typer.Option(help="Arm config: a path or a name in configs/.")],
+    angle_unit: Annotated[str, typer.Option(help="Unit of the revolute columns: rad or deg (prismatic: mm). "
+                                                 "The session stores them in this unit.")] = "rad",
+    delimiter: Annotated[str | None, typer.Option(help="Cell delimiter (default ',', or ';' with --decimal ,; "
+                                                       "'tab' for a tab).")] = None,
+    decimal: Annotated[str, typer.Option(help="Decimal mark: . or ,")] = ".",
+    pitch_mm: Annotated[float, typer.Option(min=1e-6, help="Nominal hole pitch of the board, mm.")] = 100.0,
+    holes: Annotated[int | None, typer.Option(min=2, help="Holes on the board (default: max hole + 1, "
+                                                          "at least 2).")] = None,
+    force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
+):
+    """Convert a CSV angle log into a session file (ccmma-session v1)."""
+    with _edge():
+        from ccmma_cli.atomic import check_writable
+        from ccmma_cli.csvlog import read_csv_log, resolve_delimiter
+        from ccmma_cli.session import write_session
+        _check_angle_unit(angle_unit)
+        check_writable(output, force)
+        model = _arm(arm)
+        s = read_csv_log(log, model, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
+                         decimal=decimal, pitch_mm=pitch_mm, n_holes=holes)
+        write_session(output, s, force=force, angle_unit=angle_unit)
+        err.print(f"wrote {output}: {s.n_samples} samples, {len(np.unique(s.placement))} placement(s), "
+                  f"{s.n_holes} holes at {s.pitch_mm:g} mm, arm {model.name}, angles in {angle_unit}")
+
+
+def _render_envelope(env: dict) -> None:
+    t = Table(title=f"reach envelope of {env['n_points']} points (mm)")
+    for c in ("axis", "min", "max", "range"):
+        t.add_column(c, justify="left" if c == "axis" else "right")
+    for axis, a in env["axes"].items():
+        t.add_row(axis, _fmt(a["min_mm"], 3), _fmt(a["max_mm"], 3), _fmt(a["range_mm"], 3))
+    out.print(t)
+    h = env["hull"]
+    if h["degenerate"]:
+        planar = f"; planar hull area {h['planar_area_mm2']:.6g} mm^2" if "planar_area_mm2" in h else ""
+        out.print(f"convex hull: volume 0 mm^3 ({h['reason']}){planar}")
+    else:
+        out.print(f"convex hull: volume {h['volume_mm3']:.6g} mm^3, area {h['area_mm2']:.6g} mm^2, "
+                  f"{h['n_vertices']} vertices")
+
+
+@app.command()
+def measure(
+    calibration: Annotated[Path, typer.Argument(help="Calibration file (NAME.yaml or NAME.h5).")],
+    log: Annotated[Path, typer.Argument(help="Readings: a session file (.h5) or a CSV log (columns named as "
+                                             "the calibration's arm; hole, placement, time optional).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Points file to write (CSV: sample, x_mm, "
+                                         "y_mm, z_mm and hole, placement, time where the log has them).")],
+    envelope: Annotated[bool, typer.Option("--envelope", help="Report the reach envelope (extent, convex "
+                                                              "hull volume and area).")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
+    force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
+    angle_unit: Annotated[str, typer.Option(help="CSV logs: unit of the revolute columns, rad or deg.")] = "rad",
+    delimiter: Annotated[str | None, typer.Option(help="CSV logs: cell delimiter (default ',', or ';' with "
+                                                       "--decimal ,; 'tab' for a tab).")] = None,
+    decimal: Annotated[str, typer.Option(help="CSV logs: decimal mark, . or ,")] = ".",
+):
+    """Calibrated probe coordinates (mm, base frame) of every sample of a log, written as CSV."""
+    with _edge():
+        from ccmma_cli import measure as m
+        from ccmma_cli.atomic import check_writable
+        from ccmma_cli.csvlog import resolve_delimiter
+        from ccmma_cli.verify import load_calibration
+        _check_angle_unit(angle_unit)
+        check_writable(output, force)
+        cal = load_calibration(calibration)
+        data = m.load_log(log, cal, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
+                          decimal=decimal)
+        points = m.measure_points(cal, data.readings)
+        env = m.envelope(points) if envelope else None
+        columns = m.write_points(output, points, data.extra, force=force)
+        if as_json:
+            doc = {"calibration": str(calibration), "log": str(log), "arm": cal.arm.name,
+                   "n_points": int(points.shape[0]), "output": str(output), "columns": list(columns)}
+            if env is not None:
+                doc["envelope"] = env
+            _print_json(doc)
+        else:
+            if env is not None:
+                _render_envelope(env)
+        err.print(f"wrote {output}: {points.shape[0]} points, arm {cal.arm.name}")
+
+
+# ------------------------------------------------------------------------------------ plan
+
+@app.command()
+def plan(
+    arm: Annotated[str, typer.Option(help="Arm config: a path or a name in configs/.")] = "ccmma-4dof",
+    placement: Annotated[list[str] | None, typer.Option(
+        help="Planned board placement X,Y,Z,YAW_DEG[,RISE_DEG]; repeat for several.")] = None,
+    poses_per_hole: Annotated[int, typer.Option(min=3, help="Planned samples per hole.")] = 50,
+    holes: Annotated[int, typer.Option(min=2, help="Holes on the board.")] = 10,
+    pitch_mm: Annotated[float, typer.Option(min=1e-6, help="Hole pitch, mm.")] = 100.0,
+    revolute_noise_rad: Annotated[float, typer.Option(min=0, help="Expected encoder noise, revolute.")] = 1.5e-5,
+    prismatic_noise_mm: Annotated[float, typer.Option(min=0, help="Expected encoder noise, prismatic.")] = 0.005,
+    seating_noise_mm: Annotated[float, typer.Option(min=0, help="Expected needle seating noise.")] = 0.015,
+    trials: Annotated[int, typer.Option(min=0, help="Also analyse K random error draws.")] = 0,
+    config: Annotated[str | None, typer.Option(help="Optimizer config (identifiability tolerance).")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the simulated plan.")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+):
+    """Before measuring: which errors a planned session identifies, how well, and what would help."""
+    with _edge():
+        from ccmma_cli.plan import PlanSpec, make_plan
+        from ccmma_cli.settings import load_optimizer
+        from ccmma_cli.simulate import NoiseModel, Placement
+        spec = PlanSpec(tuple(Placement.parse(p) for p in (placement or ["700,-450,0,90"])), poses_per_hole,
+                        holes, pitch_mm, NoiseModel(revolute_noise_rad, prismatic_noise_mm, seating_noise_mm))
+        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=err,
+                      disable=quiet, transient=True) as progress:
+            task = progress.add_task("simulating the plan", total=None)
+
+            def report(i, n, label):
+                progress.update(task, completed=i, total=n, description=f"trying: {label}")
+            rep = make_plan(_arm(arm), spec, load_optimizer(config), seed=seed, trials=trials, progress=report)
+        if as_json:
+            _print_json(rep)
+            return
+        _render_plan(rep)
+
+
+def _render_plan(rep: dict) -> None:
+    out.print(f"plan for [bold]{rep['arm']}[/]: {rep['samples']} samples, placements "
+              f"{' '.join(rep['plan']['placements'])}; rank {rep['rank']}, condition number "
+              f"{rep['condition_number']:.3g}")
+    t = Table(title="identified, with the predicted standard uncertainty at the planned noise")
+    for c in ("parameter", "uncertainty (1 sigma)", "unit", "strength"):
+        t.add_column(c, justify="left" if c in ("parameter", "unit") else "right")
+    for name in rep["identified"]:
+        unit = "mm" if name[0] in "ld" else "rad"
+        t.add_row(name, f"{rep['predicted_uncertainty'][name]:.2e}", unit, f"{rep['strength'][name]:.2e}")
+    out.print(t)
+    t = Table(title="not identified by this plan")
+    for c in ("parameter", "reason", "changes that identify it"):
+        t.add_column(c)
+    for name in rep["fixed"]:
+        helps = rep["helps"].get(name)
+        t.add_row(name, rep["reasons"][name], "; ".join(helps) if helps else ("none found" if helps is not None
+                                                                            else "no change of plan (structural)"))
+    out.print(t)
+    pa = rep["predicted_after"]
+    out.print(f"predicted after calibration: position error mean {pa['position']['mean']:.4f} mm, max "
+              f"{pa['position']['max']:.4f} mm (the noise floor); length error from the parameter uncertainty "
+              f"{pa['length_from_parameters']['rms']:.4f} mm RMS, {pa['length_from_parameters']['max']:.4f} mm max")
+    if rep["changes"]:
+        t = Table(title="candidate changes tried")
+        for c in ("change", "reachable", "identifies", "rank"):
+            t.add_column(c)
+        for c in rep["changes"]:
+            t.add_row(c["change"], "yes" if c["reachable"] else "no", ", ".join(c.get("identifies", [])) or "-",
+                      str(c.get("rank", "-")))
+        out.print(t)
+    if rep["trials"]:
+        frac = rep["trials"]["identified_fraction"]
+        out.print(f"over {rep['trials']['count']} random error draws, identified: "
+                  + ", ".join(f"{k} {v:.0%}" for k, v in frac.items() if v > 0))
 
 
 def main() -> None:

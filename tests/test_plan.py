@@ -79,3 +79,20 @@ def test_trials_report_how_often_each_parameter_is_identified(arm):
     rep = make_plan(arm, PlanSpec((HORIZONTAL,), poses_per_hole=10), load_optimizer(None), trials=3, search=False)
     frac = rep["trials"]["identified_fraction"]
     assert frac["l2"] == 1.0 and frac["theta1"] == 0.0 and frac["d2"] == 0.0
+
+
+def test_plan_command_json_and_table():
+    import json
+
+    from typer.testing import CliRunner
+
+    from ccmma_cli.cli import app
+    runner = CliRunner()
+    r = runner.invoke(app, ["plan", "--poses-per-hole", "10", "-q", "--json"])
+    assert r.exit_code == 0, r.output
+    rep = json.loads(r.stdout)
+    assert rep["helps"]["alpha1"] and rep["helps"]["beta1"]
+    r = runner.invoke(app, ["plan", "--poses-per-hole", "10", "-q"])
+    assert r.exit_code == 0 and "changes that identify it" in " ".join(r.output.split())
+    r = runner.invoke(app, ["plan", "--placement", "5000,0,0,0", "-q"])
+    assert r.exit_code == 2 and "hole" in r.output and "Traceback" not in r.output

@@ -1,0 +1,319 @@
+"""CSV angle logs: one row per sample, a header naming the columns.
+
+Columns: `hole` (0-based hole index; optional only where a caller says so), optional
+`placement` (0-based board placement) and `time` (seconds), and one column per joint named as
+in the arm config (e.g. z1, q2, q3, q4). Prismatic columns are mm; revolute columns are in the
+angle unit the caller names (rad or deg). Every cell must hold a finite number; anything else is
+refused with a message that names the file, the data row (1-based), the line and the column.
+"""
+
+from __future__ import annotations
+
+import csv
+import difflib
+import io
+import math
+import os
+import re
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from ccmma_cli.arm import ArmModel
+from ccmma_cli.errors import SessionError
+from ccmma_cli.session import ANGLE_UNITS, MIN_SAMPLES_PER_HOLE, Session
+
+INDEX_COLUMNS = ("hole", "placement")
+OPTIONAL_COLUMNS = ("placement", "time")
+DECIMALS = (".", ",")
+_BAD_DELIMITERS = set('0123456789+-eE"\r\n')
+_INT_RE = re.compile(r"\+?[0-9]+")
+_NUMBER_RE = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?")
+_NONFINITE = {"nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity", "+infinity", "-infinity"}
+
+
+@dataclass(frozen=True, eq=False)
+class CsvLog:
+    """A parsed CSV log in canonical units (mm / rad). Optional columns are None when absent."""
+
+    readings: np.ndarray            # (N, J) float64, mm / rad
+    units: tuple[str, ...]          # per joint: mm, or the angle unit of the file (rad / deg)
+    hole: np.ndarray | None         # (N,) int64
+    placement: np.ndarray | None    # (N,) int64
+    time_s: np.ndarray | None       # (N,) float64
+    columns: tuple[str, ...]        # the header as read
+    lines: np.ndarray               # (N,) int64: the line number of each data row (1-based)
+    source: str
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.readings.shape[0])
+
+
+def resolve_delimiter(delimiter: str | None, decimal: str = ".") -> str:
+    """The delimiter to use: None means ',' (or ';' when the decimal mark is ','); 'tab' or a
+    literal backslash-t mean a tab."""
+    if delimiter is None:
+        return ";" if decimal == "," else ","
+    if delimiter in ("tab", "\\t"):
+        return "\t"
+    return delimiter
+
+
+def _check_dialect(path: str, delimiter: str, decimal: str) -> None:
+    if decimal not in DECIMALS:
+        raise SessionError(f"expected a decimal mark '.' or ',', found {decimal!r}", path=path, field="decimal",
+                           fix="Pass --decimal . or --decimal ,")
+    if not isinstance(delimiter, str) or len(delimiter) != 1:
+        raise SessionError(f"expected a single-character delimiter, found {delimiter!r}", path=path,
+                           field="delimiter", fix="Pass e.g. --delimiter , or --delimiter ';' or --delimiter tab")
+    if delimiter == decimal:
+        raise SessionError(f"the delimiter and the decimal mark are both {decimal!r}, so cells cannot be told "
+                           "apart", path=path, field="delimiter",
+                           fix="With --decimal , use another delimiter, e.g. --delimiter ';' (the default then)")
+    if delimiter in _BAD_DELIMITERS:
+        raise SessionError(f"expected a delimiter that cannot occur in a number, found {delimiter!r}", path=path,
+                           field="delimiter", fix="Use , ; tab, space or |")
+
+
+def _expected_columns(arm: ArmModel, require_hole: bool) -> str:
+    hole = "hole" if require_hole else "hole (optional)"
+    return ", ".join([hole, "placement (optional)", "time (optional)", *arm.joint_names])
+
+
+def _read_rows(path: str, delimiter: str) -> list[tuple[int, list[str]]]:
+    """(line number, cells) of every non-blank line; the first is the header."""
+    p = Path(path)
+    if not p.exists():
+        raise SessionError("the CSV log does not exist", path=path, fix="Check the path")
+    if not p.is_file():
+        raise SessionError("expected a CSV file, found a directory or a special file", path=path,
+                           fix="Give the path of the CSV log itself")
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise SessionError(f"expected UTF-8 text, found undecodable bytes at offset {exc.start}", path=path,
+                           fix="Export the log as UTF-8 (or plain ASCII) CSV") from exc
+    except OSError as exc:
+        raise SessionError(f"cannot read it ({exc.strerror or exc})", path=path,
+                           fix="Check the path and permissions") from exc
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=delimiter, quotechar='"', strict=True)
+    rows = []
+    try:
+        for cells in reader:
+            if not cells or (len(cells) == 1 and not cells[0].strip()):
+                continue            # a blank line
+            rows.append((reader.line_num, [c.strip() for c in cells]))
+    except csv.Error as exc:
+        raise SessionError(f"line {reader.line_num}: not valid CSV ({exc})", path=path,
+                           fix="Check the quoting on that line") from exc
+    return rows
+
+
+def _number(cell: str, decimal: str) -> float | None:
+    """The cell as a float, or None if it is not a plain decimal number in this dialect."""
+    if decimal == ",":
+        if "." in cell:
+            return None
+        cell = cell.replace(",", ".")
+    if not _NUMBER_RE.fullmatch(cell):
+        return None
+    return float(cell)
+
+
+def parse_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad", delimiter: str = ",",
+                  decimal: str = ".", require_hole: bool = True) -> CsvLog:
+    """Parse and validate a CSV log against an arm; see the module docstring for the layout.
+
+    Revolute columns are read in `angle_unit` and returned in rad; prismatic columns are mm.
+    Raises SessionError naming the file, the row, the line and the column of the first problem."""
+    source = str(path)
+    if angle_unit not in ANGLE_UNITS:
+        raise SessionError(f"expected an angle unit rad or deg, found {angle_unit!r}", path=source,
+                           field="angle_unit", fix="Pass --angle-unit rad or --angle-unit deg")
+    delimiter = resolve_delimiter(delimiter, decimal)
+    _check_dialect(source, delimiter, decimal)
+    rows = _read_rows(source, delimiter)
+    expected = _expected_columns(arm, require_hole)
+    if not rows:
+        raise SessionError(f"the file is empty; expected a header naming the columns ({expected}) and one row "
+                           "per sample", path=source, fix="Export the log again, with its header line")
+
+    header_line, header = rows[0]
+    if header and all(_number(c, decimal) is not None for c in header):
+        raise SessionError(f"line {header_line}: expected a header naming the columns ({expected}), found "
+                           "numbers", path=source, fix="Add a header line naming the columns")
+    known = set(arm.joint_names) | {"hole", *OPTIONAL_COLUMNS}
+    seen: dict[str, int] = {}
+    for k, name in enumerate(header):
+        if name in seen:
+            raise SessionError(f"line {header_line}: column '{name}' appears twice (columns {seen[name] + 1} and "
+                               f"{k + 1})", path=source, fix="Keep one column of each name")
+        seen[name] = k
+    unknown = [(k, name) for k, name in enumerate(header) if name not in known]
+    if unknown:
+        k, name = unknown[0]
+        lower = {k.lower(): k for k in sorted(known)}
+        close = ([lower[name.lower()]] if name.lower() in lower else
+                 [lower[c] for c in difflib.get_close_matches(name.lower(), sorted(lower), n=1)])
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        shown = f"'{name}'" if name else "an unnamed column"
+        more = f" ({len(unknown) - 1} more unknown column(s))" if len(unknown) > 1 else ""
+        raise SessionError(f"line {header_line}: unknown column {shown} (column {k + 1}){hint}{more}; expected "
+                           f"the columns {expected} for arm '{arm.name}'", path=source,
+                           fix="Rename or remove the column; joint columns are named as in the arm config")
+    required = (["hole"] if require_hole else []) + list(arm.joint_names)
+    missing = [name for name in required if name not in seen]
+    if missing:
+        raise SessionError(f"line {header_line}: missing column(s) {', '.join(repr(m) for m in missing)}; expected "
+                           f"the columns {expected} for arm '{arm.name}'", path=source,
+                           fix="Name the columns in the header line as in the arm config")
+
+    data = rows[1:]
+    if not data:
+        raise SessionError(f"line {header_line}: only a header, no data rows; expected one row per sample",
+                           path=source, fix="Export the log again with its samples")
+
+    n, width = len(data), len(header)
+    values = np.empty((n, width), dtype=np.float64)
+    integer = {seen[c] for c in INDEX_COLUMNS if c in seen}
+    for r, (line, cells) in enumerate(data, start=1):
+        if len(cells) != width:
+            raise SessionError(f"row {r} (line {line}): expected {width} cells (one per header column), found "
+                               f"{len(cells)}", path=source, fix="Every row must have a cell for every column")
+        for k, cell in enumerate(cells):
+            name = header[k]
+            where = f"row {r} (line {line}), column '{name}'"
+            if not cell:
+                raise SessionError(f"{where}: expected a number, found an empty cell", path=source,
+                                   fix="Fill in the value or drop the sample")
+            if k in integer:
+                if not _INT_RE.fullmatch(cell):
+                    raise SessionError(f"{where}: expected a non-negative integer ({name} indices are 0-based), "
+                                       f"found {cell!r}", path=source,
+                                       fix=f"Write {name} indices as whole numbers 0, 1, 2, ...")
+                values[r - 1, k] = int(cell)
+                continue
+            if cell.lower() in _NONFINITE:
+                raise SessionError(f"{where}: expected a finite number, found {cell!r}", path=source,
+                                   fix="Drop or re-measure the invalid sample")
+            v = _number(cell, decimal)
+            if v is None:
+                hint = (" (is the decimal mark ','? pass --decimal ,)" if decimal == "." and "," in cell else
+                        " (is the decimal mark '.'? pass --decimal .)" if decimal == "," and "." in cell else "")
+                raise SessionError(f"{where}: expected a number with decimal mark '{decimal}', found {cell!r}{hint}",
+                                   path=source, fix="Fix the cell or drop the sample")
+            if not math.isfinite(v):
+                raise SessionError(f"{where}: expected a finite number, found {cell!r} (overflows float64)",
+                                   path=source, fix="Drop or re-measure the invalid sample")
+            values[r - 1, k] = v
+
+    readings = np.ascontiguousarray(values[:, [seen[name] for name in arm.joint_names]])
+    revolute = arm.revolute
+    if angle_unit == "rad":
+        for j in np.flatnonzero(revolute):
+            beyond = np.abs(readings[:, j]) > 2 * np.pi
+            if beyond.any():
+                i = int(np.argmax(beyond))
+                raise SessionError(f"row {i + 1} (line {data[i][0]}), column '{arm.joint_names[j]}': holds "
+                                   f"{readings[i, j]:g} rad ({int(beyond.sum())} value(s) beyond 2*pi): these look "
+                                   "like degrees read as radians", path=source,
+                                   fix="Pass --angle-unit deg if the log is in degrees")
+    else:
+        readings[:, revolute] = np.deg2rad(readings[:, revolute])
+    units = tuple(angle_unit if rev else "mm" for rev in revolute)
+
+    def column(name, dtype):
+        return None if name not in seen else np.ascontiguousarray(values[:, seen[name]].astype(dtype))
+
+    return CsvLog(readings=readings, units=units, hole=column("hole", np.int64),
+                  placement=column("placement", np.int64), time_s=column("time", np.float64),
+                  columns=tuple(header), lines=np.array([line for line, _ in data], dtype=np.int64),
+                  source=source)
+
+
+def _row_of(log: CsvLog, index: int) -> str:
+    return f"row {index + 1} (line {int(log.lines[index])})"
+
+
+def read_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad", delimiter: str = ",",
+                 decimal: str = ".", pitch_mm: float = 100.0, n_holes: int | None = None,
+                 require_hole: bool = True) -> Session:
+    """A CSV log as a Session (canonical mm / rad; `units` records the log's angle unit).
+
+    The board is nominal: `n_holes` holes at `pitch_mm` (default n_holes: max hole + 1, at least
+    2). With require_hole=False a log without a `hole` column is accepted and the Session's
+    `hole` is None (for measuring, not for calibrating); the per-hole sample count is then not
+    checked. arm_name is the arm's name, created is now, notes say where it came from."""
+    source = str(path)
+    if not (isinstance(pitch_mm, int | float) and math.isfinite(pitch_mm) and pitch_mm > 0):
+        raise SessionError(f"expected a hole pitch > 0 mm, found {pitch_mm!r}", path=source, field="pitch_mm",
+                           fix="Pass --pitch-mm with the board's nominal pitch (paper: 100)")
+    log = parse_csv_log(path, arm, angle_unit=angle_unit, delimiter=delimiter, decimal=decimal,
+                        require_hole=require_hole)
+    n = log.n_samples
+    hole = log.hole
+    if hole is not None:
+        top = int(hole.max())
+        if n_holes is None:
+            n_holes = max(top + 1, 2)
+        if n_holes < 2:
+            raise SessionError(f"expected a board of at least 2 holes, found {n_holes}", path=source,
+                               field="n_holes", fix="Pass --holes with the number of holes on the board")
+        if top >= n_holes:
+            i = int(np.argmax(hole >= n_holes))
+            raise SessionError(f"{_row_of(log, i)}, column 'hole': expected hole indices 0..{n_holes - 1} (the board "
+                               f"has {n_holes} holes), found {int(hole[i])}", path=source,
+                               fix="Hole indices are 0-based; check --holes and the hole column")
+    elif n_holes is None:
+        n_holes = 2
+    placement = log.placement if log.placement is not None else np.zeros(n, dtype=np.int64)
+    if require_hole:
+        pairs, counts = np.unique(np.stack([placement, hole], axis=1), axis=0, return_counts=True)
+        few = np.flatnonzero(counts < MIN_SAMPLES_PER_HOLE)
+        if few.size:
+            p, h = (int(v) for v in pairs[few[0]])
+            more = f" ({few.size - 1} more hole(s) too)" if few.size > 1 else ""
+            raise SessionError(f"expected at least {MIN_SAMPLES_PER_HOLE} samples per hole in each placement, "
+                               f"found {int(counts[few[0]])} for placement {p} hole {h}{more}", path=source,
+                               field="hole", fix=f"Probe each visited hole at least {MIN_SAMPLES_PER_HOLE} times "
+                               "in different arm poses, or drop that hole")
+    board = np.zeros((int(n_holes), 3), dtype=np.float64)
+    board[:, 0] = np.arange(int(n_holes), dtype=np.float64) * float(pitch_mm)
+    return Session(arm_name=arm.name, readings=log.readings, hole=hole, placement=placement,
+                   pitch_mm=float(pitch_mm), n_holes=int(n_holes), board_positions_mm=board, units=log.units,
+                   created=datetime.now(UTC).isoformat(timespec="seconds"), time_s=log.time_s,
+                   board_positions_certified=False, meta={"notes": f"imported from {Path(source).name}"},
+                   has_truth=False, source=source)
+
+
+def write_csv_log(path: str | os.PathLike, session: Session, arm: ArmModel, angle_unit: str = "deg",
+                  delimiter: str = ",", force: bool = False) -> Path:
+    """The inverse of read_csv_log: a header (hole, placement, [time], joint names) and one row
+    per sample, revolute columns in `angle_unit`, floats written repr-exact. Atomic."""
+    from ccmma_cli.atomic import atomic_output
+    target = str(path)
+    if angle_unit not in ANGLE_UNITS:
+        raise SessionError(f"expected an angle unit rad or deg, found {angle_unit!r}", path=target,
+                           field="angle_unit", fix="Use 'rad' or 'deg'")
+    _check_dialect(target, delimiter, ".")
+    readings = np.array(session.readings, dtype=np.float64)
+    if readings.ndim != 2 or readings.shape[1] != arm.n_joints:
+        raise SessionError(f"expected readings of shape (N, {arm.n_joints}) for arm '{arm.name}', found "
+                           f"{readings.shape}", path=target, field="readings")
+    if angle_unit == "deg":
+        readings[:, arm.revolute] = np.rad2deg(readings[:, arm.revolute])
+    names = ["hole", "placement"] + (["time"] if session.time_s is not None else []) + list(arm.joint_names)
+    with atomic_output(path, force) as tmp:
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            w = csv.writer(fh, delimiter=delimiter, lineterminator="\n")
+            w.writerow(names)
+            for i in range(readings.shape[0]):
+                row = [str(int(session.hole[i])), str(int(session.placement[i]))]
+                if session.time_s is not None:
+                    row.append(repr(float(session.time_s[i])))
+                row += [repr(float(v)) for v in readings[i]]
+                w.writerow(row)
+    return Path(path)

@@ -1,0 +1,149 @@
+"""Measuring with a calibrated arm: probe coordinates (mm) from joint readings, and the reach
+envelope they span (per-axis extent and the convex hull)."""
+
+from __future__ import annotations
+
+import csv
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ccmma_cli.errors import CalibrationError, SessionError
+from ccmma_cli.kinematics import positions
+from ccmma_cli.verify import CalibrationModel
+
+HDF5_SUFFIXES = (".h5", ".hdf5")
+AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True, eq=False)
+class MeasureLog:
+    """Joint readings to measure (mm / rad) and the per-sample columns carried into the output."""
+
+    arm_name: str
+    readings: np.ndarray                # (N, J)
+    extra: dict                         # name -> (N,) array: hole, placement, time (those present)
+    kind: str                           # 'session' or 'csv'
+    source: str
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.readings.shape[0])
+
+
+def is_session_file(path: str | os.PathLike) -> bool:
+    """An HDF5 file (by suffix, or by content for other names)."""
+    p = Path(path)
+    if p.suffix.lower() in HDF5_SUFFIXES:
+        return True
+    try:
+        return p.is_file() and h5py.is_hdf5(p)
+    except OSError:
+        return False
+
+
+def load_log(path: str | os.PathLike, cal: CalibrationModel, angle_unit: str = "rad", delimiter: str = ",",
+             decimal: str = ".") -> MeasureLog:
+    """A session file (.h5, read as it is) or a CSV log (columns named as the calibration's arm,
+    `hole` optional) as readings to measure. A session of another arm is refused."""
+    source = str(path)
+    if is_session_file(path):
+        from ccmma_cli.session import read_session
+        from ccmma_cli.verify import check_arm
+        s = read_session(path)
+        check_arm(cal, s)
+        extra = {"hole": s.hole, "placement": s.placement}
+        if s.time_s is not None:
+            extra["time"] = s.time_s
+        return MeasureLog(arm_name=s.arm_name, readings=s.readings, extra=extra, kind="session", source=source)
+    from ccmma_cli.csvlog import parse_csv_log
+    log = parse_csv_log(path, cal.arm, angle_unit=angle_unit, delimiter=delimiter, decimal=decimal,
+                        require_hole=False)
+    extra = {name: values for name, values in (("hole", log.hole), ("placement", log.placement),
+                                               ("time", log.time_s)) if values is not None}
+    return MeasureLog(arm_name=cal.arm.name, readings=log.readings, extra=extra, kind="csv", source=source)
+
+
+def measure_points(cal: CalibrationModel, readings: np.ndarray) -> np.ndarray:
+    """(N, J) readings (mm / rad) -> (N, 3) calibrated probe coordinates, mm, in the base frame."""
+    q = np.asarray(readings, dtype=np.float64)
+    if q.ndim != 2 or q.shape[1] != cal.arm.n_joints:
+        raise CalibrationError(f"expected readings of shape (N, {cal.arm.n_joints}) for arm '{cal.arm.name}', "
+                               f"found {q.shape}", path=cal.source, field="readings")
+    if not np.all(np.isfinite(q)):
+        raise SessionError("expected finite readings, found NaN/Inf", field="readings")
+    return positions(cal.arm, q, cal.errors)
+
+
+def _degenerate_reason(centred: np.ndarray, scale: float) -> tuple[int, str]:
+    """The affine rank of the points (relative tolerance 1e-9 of their extent) and a sentence."""
+    n = centred.shape[0]
+    sv = np.linalg.svd(centred, compute_uv=False) if n > 1 else np.zeros(0)
+    rank = int(np.sum(sv > 1e-9 * max(scale, 1e-300) * np.sqrt(n)))
+    what = {0: "all points coincide", 1: "the points lie on one line", 2: "the points lie in one plane"}
+    reason = what.get(rank, "the points are too nearly flat for Qhull")
+    if n < 4:
+        reason = f"only {n} point(s) ({reason}); a hull needs at least 4 points not in one plane"
+    return rank, reason + ", so they enclose no volume"
+
+
+def envelope(points: np.ndarray) -> dict:
+    """The reach envelope of (N, 3) points in mm: per axis min / max / range, and the convex
+    hull's volume (mm^3) and surface area (mm^2). Degenerate sets (fewer than 4 points, all in
+    one plane or on one line) are reported, not raised: volume 0, `degenerate` True and the
+    reason; for a planar set `planar_area_mm2` is the area of its 2-D hull."""
+    from scipy.spatial import ConvexHull, QhullError
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] < 1:
+        raise SessionError(f"expected points of shape (N, 3) with N >= 1, found {p.shape}", field="points")
+    if not np.all(np.isfinite(p)):
+        raise SessionError("expected finite points, found NaN/Inf", field="points")
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    axes = {a: {"min_mm": float(lo[k]), "max_mm": float(hi[k]), "range_mm": float(hi[k] - lo[k])}
+            for k, a in enumerate(AXES)}
+    hull: dict = {"volume_mm3": 0.0, "area_mm2": None, "n_vertices": None, "rank": 3, "degenerate": False,
+                  "reason": None}
+    centred = p - p.mean(axis=0)
+    scale = float(np.max(hi - lo))
+    try:
+        if p.shape[0] < 4:
+            raise QhullError("fewer than 4 points")
+        h = ConvexHull(p)
+        hull.update(volume_mm3=float(h.volume), area_mm2=float(h.area), n_vertices=int(len(h.vertices)))
+    except QhullError as exc:
+        rank, reason = _degenerate_reason(centred, scale)
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        hull.update(degenerate=True, rank=rank, reason=reason, qhull=first)
+        if rank == 2:
+            _, _, vt = np.linalg.svd(centred, full_matrices=False)
+            flat = centred @ vt[:2].T
+            try:
+                h2 = ConvexHull(flat)
+                hull.update(planar_area_mm2=float(h2.volume), n_vertices=int(len(h2.vertices)))
+            except QhullError:
+                pass
+    return {"n_points": int(p.shape[0]), "axes": axes, "hull": hull}
+
+
+def _cell(name: str, value) -> str:
+    return str(int(value)) if name in ("hole", "placement") else repr(float(value))
+
+
+def write_points(path: str | os.PathLike, points: np.ndarray, extra: dict | None = None,
+                 force: bool = False) -> tuple[str, ...]:
+    """POINTS.csv, atomically: sample (0-based), x_mm, y_mm, z_mm and the extra columns
+    (hole, placement, time, those given); floats repr-exact. Returns the header."""
+    from ccmma_cli.atomic import atomic_output
+    p = np.asarray(points, dtype=np.float64)
+    extra = {k: np.asarray(v) for k, v in (extra or {}).items()}
+    names = ("sample", "x_mm", "y_mm", "z_mm", *extra)
+    with atomic_output(path, force) as tmp:
+        with open(tmp, "w", encoding="utf-8", newline="") as fh:
+            w = csv.writer(fh, lineterminator="\n")
+            w.writerow(names)
+            for i in range(p.shape[0]):
+                w.writerow([str(i), *(repr(float(v)) for v in p[i]), *(_cell(k, v[i]) for k, v in extra.items())])
+    return names

@@ -1,0 +1,731 @@
+"""An HTML report of one calibration: figures (PNG) and the tables of `ccmma verify`.
+
+Everything about the fitted data is computed from the calibration's NAME.h5 alone (the session
+file is not needed): the statistics before and after, the per-hole table in the manner of
+ASME B89.4.22's single-point articulation test (SPAT), the length errors by nominal distance,
+the identified errors with their uncertainties and the fixed parameters with their reasons.
+The numbers are those `ccmma verify NAME.yaml` prints for the fitted session (when no sample was
+excluded as an outlier; otherwise the report's are on the samples used in the fit, as the
+calibration's own statistics are). Further sessions can be verified into the same report.
+
+The figures need matplotlib (the optional `plot` extra). It is imported only here, and used
+through its object-oriented API with the Agg canvas: no pyplot, no GUI, no global backend
+switch. The report is written into a temporary folder beside the output and renamed into place
+when complete, so a failure leaves the previous report (or none).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import html
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+
+import h5py
+import numpy as np
+import yaml
+
+from ccmma_cli import __version__
+from ccmma_cli.arm import FIELD_UNITS
+from ccmma_cli.atomic import TEMP_PREFIX
+from ccmma_cli.errors import CcmmaError, OutputError
+from ccmma_cli.objective import Design, ErrorStats, Summary
+from ccmma_cli.result import CALIBRATION_FORMAT, plain, read_document
+
+INSTALL_HINT = ("install the optional plot extra: pip install 'ccmma[plot]' (in a checkout: "
+                ".venv/bin/python -m pip install -e '.[plot]')")
+
+FIGURES = {
+    "position_errors": "position_errors.png",
+    "hole_deviations": "hole_deviations.png",
+    "length_errors": "length_errors.png",
+    "convergence": "convergence.png",
+    "identified_errors": "identified_errors.png",
+}
+
+FIG_SIZE = (7.0, 4.5)   # inches
+FIG_DPI = 110
+BEFORE = "#d9730d"      # orange: the nominal arm
+AFTER = "#1f5fa8"       # blue: the calibrated arm
+
+
+class ReportError(CcmmaError):
+    """A report cannot be made (matplotlib missing, an unusable calibration file)."""
+
+
+# ------------------------------------------------------------------------------ the fitted data
+
+@dataclass(frozen=True, eq=False)
+class Fitted:
+    """What NAME.h5 holds about the fit, with each sample's hole group recovered."""
+
+    path: str
+    document: dict
+    before: ErrorStats
+    after: ErrorStats
+    design: Design
+    identified: tuple[str, ...]
+    fixed: tuple[str, ...]
+    uncertainty: dict
+    errors: np.ndarray            # (J, 5)
+    history: dict
+    used: np.ndarray              # (N_session,) bool
+
+
+def _stats(grp: h5py.Group) -> ErrorStats:
+    pos_err = grp["position_errors_mm"][()]
+    ell = grp["length_errors_mm"][()]
+    return ErrorStats(position=Summary.of(pos_err), length=Summary.of(ell), position_errors_mm=pos_err,
+                      length_errors_mm=ell, positions_mm=grp["positions_mm"][()],
+                      centroids_mm=grp["centroids_mm"][()], objective=float("nan"))
+
+
+def _strings(ds) -> tuple[str, ...]:
+    return tuple(v.decode("utf-8") if isinstance(v, bytes) else str(v) for v in ds[()])
+
+
+def _labels_from_arrays(before: ErrorStats, after: ErrorStats, counts: np.ndarray) -> np.ndarray | None:
+    """Each sample's group, found from the stored arrays alone: the group g for which
+    |p_r - c_g| reproduces the stored position error, before and after calibration. None when
+    that is not unambiguous or does not reproduce the stored group sizes and centroids."""
+    n, g_count = before.positions_mm.shape[0], before.centroids_mm.shape[0]
+    if g_count == 0 or n == 0:
+        return None
+    cost = np.zeros((n, g_count))
+    for st in (before, after):
+        for g in range(g_count):
+            cost[:, g] += np.abs(np.linalg.norm(st.positions_mm - st.centroids_mm[g], axis=1)
+                                 - st.position_errors_mm)
+    labels = np.argmin(cost, axis=1)
+    best = cost[np.arange(n), labels]
+    scale = 1.0 + float(np.max(np.abs(before.positions_mm)))
+    if np.any(best > 1e-9 * scale):
+        return None
+    if g_count > 1:
+        cost[np.arange(n), labels] = np.inf
+        if np.any(np.min(cost, axis=1) < 1e-6 * scale):
+            return None     # two groups explain a sample equally well
+    if not np.array_equal(np.bincount(labels, minlength=g_count), counts):
+        return None
+    for st in (before, after):
+        cents = np.stack([st.positions_mm[labels == g].mean(axis=0) for g in range(g_count)])
+        if not np.allclose(cents, st.centroids_mm, rtol=0, atol=1e-9 * scale):
+            return None
+    return labels
+
+
+def _labels_from_session(doc: dict, used: np.ndarray, placement: np.ndarray, hole: np.ndarray) -> np.ndarray | None:
+    """Each used sample's group from the session the calibration was fitted on, when it is
+    still there and unchanged."""
+    from ccmma_cli.session import read_session, session_sha256
+    info = doc.get("session") or {}
+    path = info.get("path")
+    if not path or not Path(path).is_file() or session_sha256(path) != info.get("sha256"):
+        return None
+    s = read_session(path)
+    if s.n_samples != used.shape[0]:
+        return None
+    keys = {(int(p), int(h)): g for g, (p, h) in enumerate(zip(placement, hole, strict=True))}
+    try:
+        return np.array([keys[(int(p), int(h))] for p, h in zip(s.placement[used], s.hole[used], strict=True)],
+                        dtype=np.int64)
+    except KeyError:
+        return None
+
+
+def load_fitted(path: str | os.PathLike) -> Fitted:
+    """Read a calibration NAME.h5 (written by `ccmma calibrate`) for the report."""
+    path = Path(path)
+    if path.suffix in (".yaml", ".yml") and path.with_suffix(".h5").is_file():
+        path = path.with_suffix(".h5")      # NAME.yaml -> its NAME.h5, which holds the arrays
+    if path.suffix != ".h5":
+        raise ReportError("the report reads the calibration's HDF5 file (NAME.h5), which holds the arrays",
+                          path=path, fix=f"give {path.with_suffix('.h5').name} instead")
+    doc = read_document(path)
+    try:
+        with h5py.File(path, "r") as f:
+            before, after = _stats(f["stats/before"]), _stats(f["stats/after"])
+            placement, hole = f["groups/placement"][()], f["groups/hole"][()]
+            counts = f["groups/count"][()]
+            pair_a, pair_b, dist = f["pairs/group_a"][()], f["pairs/group_b"][()], f["pairs/distance_mm"][()]
+            identified, fixed = _strings(f["identified"]), _strings(f["fixed"])
+            unc = f["uncertainty"][()]
+            errors = f["errors"][()]
+            used = f["used"][()].astype(bool)
+            history = {k: np.asarray(f["history"][k][()], dtype=np.float64) for k in f["history"]}
+    except KeyError as exc:
+        raise ReportError(f"missing a dataset ({exc.args[0] if exc.args else exc})", path=path,
+                          fix="is this a ccmma calibration file? calibrate again") from exc
+    if doc.get("format") != CALIBRATION_FORMAT or len(unc) != len(identified):
+        raise ReportError("the identified parameters and their uncertainties do not match", path=path,
+                          field="uncertainty", fix="the calibration file is damaged; calibrate again")
+    labels = _labels_from_arrays(before, after, counts)
+    if labels is None:
+        labels = _labels_from_session(doc, used, placement, hole)
+    if labels is None:
+        raise ReportError("cannot tell which hole each sample belongs to from the stored arrays, and the "
+                          "session it was fitted on is not there (or has changed)", path=path,
+                          field="stats/before/positions_mm",
+                          fix="put the session back at its recorded path, or calibrate again")
+    start = np.zeros(counts.shape[0] + 1, dtype=np.int64)
+    start[1:] = np.cumsum(counts)
+    weight = counts[pair_a] * counts[pair_b] / (counts[pair_a] + counts[pair_b]) if pair_a.size else np.zeros(0)
+    design = Design(order=np.argsort(labels, kind="stable"), labels=labels, group_start=start,
+                    group_placement=placement, group_hole=hole, group_count=counts.astype(np.int64),
+                    pair_a=pair_a, pair_b=pair_b, pair_dist_mm=dist, pair_weight=np.asarray(weight, float))
+    return Fitted(path=str(path), document=doc, before=before, after=after, design=design,
+                  identified=identified, fixed=fixed,
+                  uncertainty={k: float(u) for k, u in zip(identified, unc, strict=True)},
+                  errors=errors, history=history, used=used)
+
+
+def fitted_tables(fit: Fitted) -> dict:
+    """The tables of `ccmma verify` for the fitted data (plain types), from the stored arrays."""
+    from ccmma_cli.verify import length_by_distance, spat_table
+    objective = SimpleNamespace(design=fit.design)   # all the two tables read of an Objective
+    spat = spat_table(fit.after, objective)
+    b, a = fit.before, fit.after
+    return plain({
+        "samples": int(a.positions_mm.shape[0]),
+        "before": b.to_dict(), "after": a.to_dict(),
+        "improvement": {"position_mean": b.position.mean_mm / a.position.mean_mm,
+                        "length_max": b.length.max_mm / a.length.max_mm if a.length.count else float("nan")},
+        "spat": spat, "spat_before": spat_table(b, objective),
+        "max_spat": max(r["spat_2rms"] for r in spat),
+        "length_by_distance": length_by_distance(a, objective),
+        "length_by_distance_before": length_by_distance(b, objective),
+    })
+
+
+# ---------------------------------------------------------------------------------- the output
+
+def _check_out_dir(out_dir: Path, force: bool) -> None:
+    if out_dir.exists() or out_dir.is_symlink():
+        if not out_dir.is_dir():
+            raise OutputError("the output exists and is not a folder", path=out_dir,
+                              fix="choose another output folder")
+        if any(out_dir.iterdir()) and not force:
+            raise OutputError("the output folder exists and is not empty", path=out_dir,
+                              fix="pass --force to replace it, or choose another folder")
+    parent = out_dir.parent
+    if not parent.is_dir():
+        raise OutputError(f"the folder {parent} does not exist", path=out_dir,
+                          fix="create it first or choose another output folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"the folder {parent} is not writable", path=out_dir,
+                          fix="choose a folder you can write to")
+
+
+def _install(tmp: Path, out_dir: Path, force: bool) -> None:
+    """Rename the finished folder into place; with force, the old one is renamed away first and
+    deleted only once the new one is in place."""
+    old = None
+    if out_dir.exists() or out_dir.is_symlink():
+        if any(out_dir.iterdir()) and not force:
+            raise OutputError("the output folder appeared while the report was being written", path=out_dir,
+                              fix="pass --force to replace it")
+        old = Path(tempfile.mkdtemp(prefix=TEMP_PREFIX + "old-" + out_dir.name + "-", dir=out_dir.parent))
+        os.rename(out_dir, old / out_dir.name)
+    try:
+        os.rename(tmp, out_dir)
+    except OSError as exc:
+        if old is not None:
+            os.rename(old / out_dir.name, out_dir)
+            shutil.rmtree(old, ignore_errors=True)
+        raise OutputError(f"cannot move the report into place ({exc})", path=out_dir,
+                          fix="pass --force to replace an existing folder") from exc
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+    with contextlib.suppress(OSError):
+        dfd = os.open(out_dir.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+# ------------------------------------------------------------------------------------ figures
+
+def _matplotlib():
+    try:
+        import matplotlib
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError as exc:
+        raise ReportError("the report needs matplotlib", fix=INSTALL_HINT) from exc
+    return matplotlib, Figure, FigureCanvasAgg
+
+
+RC = {"font.size": 9.5, "axes.titlesize": 10.5, "axes.labelsize": 9.5, "legend.fontsize": 8.5,
+      "xtick.labelsize": 8.5, "ytick.labelsize": 8.5, "axes.grid": True, "grid.alpha": 0.3,
+      "grid.linewidth": 0.6, "axes.spines.top": False, "axes.spines.right": False,
+      "figure.facecolor": "white", "axes.facecolor": "white", "savefig.facecolor": "white"}
+
+
+class _Figures:
+    def __init__(self, out: Path):
+        self.matplotlib, self.Figure, self.Canvas = _matplotlib()
+        self.out = out
+        self.written: list[Path] = []
+
+    def new(self, **kw):
+        fig = self.Figure(figsize=FIG_SIZE, dpi=FIG_DPI, layout="constrained", **kw)
+        self.Canvas(fig)
+        return fig
+
+    def save(self, fig, key: str) -> None:
+        path = self.out / FIGURES[key]
+        fig.savefig(path, dpi=FIG_DPI, format="png", metadata={"Software": f"ccmma {__version__}"})
+        self.written.append(path)
+
+
+def _group_names(design: Design) -> list[str]:
+    single = np.unique(design.group_placement).size == 1
+    return [f"h{h}" if single else f"p{p} h{h}" for p, h in zip(design.group_placement, design.group_hole,
+                                                                strict=True)]
+
+
+def _group_colours(matplotlib, n: int):
+    cmap = matplotlib.colormaps["tab10" if n <= 10 else "tab20" if n <= 20 else "turbo"]
+    if n > 20:
+        return [cmap(v) for v in np.linspace(0.05, 0.95, n)]
+    return [cmap(i) for i in range(n)]
+
+
+def fig_position_errors(figs: _Figures, fit: Fitted) -> None:
+    b, a = fit.before.position_errors_mm, fit.after.position_errors_mm
+    both = np.concatenate([b, a])
+    positive = both[both > 0]
+    lo = float(positive.min()) if positive.size else 1e-6
+    hi = float(both.max()) if both.size else 1.0
+    bins = np.geomspace(lo / 1.05, max(hi * 1.05, lo * 1.1), 70)
+    fig = figs.new()
+    ax = fig.add_subplot()
+    for values, colour, name in ((b, BEFORE, "before (nominal arm)"), (a, AFTER, "after calibration")):
+        s = Summary.of(values)
+        ax.hist(np.clip(values, lo, None), bins=bins, color=colour, alpha=0.55, edgecolor=colour, linewidth=0.6,
+                label=f"{name}: mean {s.mean_mm:.4f} mm, max {s.max_mm:.4f} mm")
+        ax.axvline(s.mean_mm, color=colour, linestyle="--", linewidth=1.2)
+    ax.set_xscale("log")
+    ax.xaxis.set_major_formatter(figs.matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.set_xlabel(r"position error $|p - c|$ of a sample from its hole's centroid, mm (log scale)")
+    ax.set_ylabel("samples per bin")
+    ax.set_title(f"Position errors before and after calibration ({a.size} samples used; dashed: mean)")
+    ax.legend(loc="upper center", frameon=True, framealpha=0.9)
+    ax.set_ylim(top=ax.get_ylim()[1] * 1.25)
+    figs.save(fig, "position_errors")
+
+
+def fig_hole_deviations(figs: _Figures, fit: Fitted) -> None:
+    d = fit.design
+    dev = (fit.after.positions_mm - fit.after.centroids_mm[d.labels]) * 1000.0   # µm
+    names = _group_names(d)
+    colours = _group_colours(figs.matplotlib, d.n_groups)
+    fig = figs.new()
+    gs = fig.add_gridspec(1, 2, width_ratios=[1, 1.45])
+    ax_xy, ax_z = fig.add_subplot(gs[0]), fig.add_subplot(gs[1])
+    rng = np.random.default_rng(0)
+    for g in range(d.n_groups):
+        m = d.labels == g
+        ax_xy.scatter(dev[m, 0], dev[m, 1], s=7, color=colours[g], alpha=0.7, linewidths=0)
+        x = g + rng.uniform(-0.28, 0.28, int(m.sum()))
+        ax_z.scatter(x, dev[m, 2], s=7, color=colours[g], alpha=0.7, linewidths=0)
+        ax_z.plot([g - 0.36, g + 0.36], [0, 0], color="0.25", linewidth=0.8)
+    lim = float(np.max(np.abs(dev[:, :2]))) * 1.08 if dev.size else 1.0
+    ax_xy.set_xlim(-lim, lim)      # y follows from the equal aspect and the panel's height
+    ax_xy.set_aspect("equal", adjustable="datalim")
+    ax_xy.axhline(0, color="0.4", linewidth=0.7)
+    ax_xy.axvline(0, color="0.4", linewidth=0.7)
+    ax_xy.set_xlabel("x deviation, µm")
+    ax_xy.set_ylabel("y deviation, µm")
+    ax_xy.set_title("x–y (base frame)")
+    ax_z.set_xticks(np.arange(d.n_groups))
+    ax_z.set_xticklabels(names, rotation=0 if d.n_groups <= 12 else 90)
+    for tick, colour in zip(ax_z.get_xticklabels(), colours, strict=True):
+        tick.set_color(colour)
+    ax_z.set_xlim(-0.6, d.n_groups - 0.4)
+    ax_z.grid(axis="x", visible=False)
+    ax_z.set_xlabel("hole" if np.unique(d.group_placement).size == 1 else "placement, hole")
+    ax_z.set_ylabel("z deviation, µm")
+    ax_z.set_title("z, per hole (colours as in x–y)")
+    fig.suptitle("Deviation of each sample from its hole's centroid, after calibration", fontsize=10.5)
+    figs.save(fig, "hole_deviations")
+
+
+def fig_length_errors(figs: _Figures, fit: Fitted) -> None:
+    dist = fit.design.pair_dist_mm
+    fig = figs.new()
+    axes = fig.subplots(1, 2, sharex=True)
+    for ax, st, colour, name in ((axes[0], fit.before, BEFORE, "before (nominal arm)"),
+                                 (axes[1], fit.after, AFTER, "after calibration")):
+        e = st.length_errors_mm * 1000.0
+        ax.axhline(0, color="0.4", linewidth=0.7)
+        ax.scatter(dist, e, s=16, color=colour, alpha=0.75, edgecolors="white", linewidths=0.4,
+                   label=f"{e.size} hole pairs, max |e| {st.length.max_mm * 1000:.1f} µm")
+        ax.set_title(name)
+        ax.set_xlabel("nominal distance between the holes, mm")
+        ax.set_ylabel(r"length error $|c_a - c_b| - D$, µm")
+        ax.legend(loc="best", frameon=True, framealpha=0.9)
+        top = float(np.max(np.abs(e))) * 1.15 if e.size else 1.0
+        ax.set_ylim(-top, top)
+    fig.suptitle("Length errors against nominal distance (note the different y scales)", fontsize=10.5)
+    figs.save(fig, "length_errors")
+
+
+def fig_convergence(figs: _Figures, fit: Fitted) -> None:
+    h = fit.history
+    best, mean, temp = (np.asarray(h.get(k, []), dtype=float) for k in ("best", "mean", "temperature"))
+    gen = np.arange(best.size)
+    fig = figs.new()
+    ax = fig.add_subplot()
+
+    def positive(v):
+        return np.where(np.isfinite(v) & (v > 0), v, np.nan)
+
+    lines = ax.plot(gen, positive(mean), color="#7b8794", linewidth=1.3, label="population mean F")
+    lines += ax.plot(gen, positive(best), color=AFTER, linewidth=1.8, label="best F")
+    final = (fit.document.get("optimizer") or {}).get("objective_final")
+    if isinstance(final, int | float) and final > 0:
+        lines.append(ax.axhline(final, color="#2e8540", linestyle=":", linewidth=1.3,
+                                label=f"final F after polish ({final:.4g})"))
+    ax.set_yscale("log")
+    ax.set_xlabel("GSAA generation")
+    ax.set_ylabel("objective F, mm²")
+    ax.set_xlim(0, max(gen.size - 1, 1))
+    if temp.size:
+        ax_t = ax.twinx()
+        ax_t.spines["right"].set_visible(True)
+        lines += ax_t.plot(gen[:temp.size], positive(temp), color=BEFORE, linestyle="--", linewidth=1.3,
+                           label="temperature t (right axis)")
+        ax_t.set_yscale("log")
+        ax_t.set_ylabel("Metropolis temperature t (on log F)", color=BEFORE)
+        ax_t.tick_params(axis="y", colors=BEFORE)
+        ax_t.grid(False)
+    o = fit.document.get("optimizer") or {}
+    g = o.get("gsaa") or {}
+    ax.set_title(f"GSAA convergence ({g.get('generations', gen.size)} generations, "
+                 f"{g.get('evaluations', '?')} evaluations)")
+    fig.legend(lines, [ln.get_label() for ln in lines], loc="outside lower center", ncols=2, frameon=False)
+    figs.save(fig, "convergence")
+
+
+def fig_identified(figs: _Figures, fit: Fitted) -> None:
+    flat = {f"{f}{j + 1}": float(fit.errors[j, k]) for j in range(fit.errors.shape[0])
+            for k, f in enumerate(FIELD_UNITS)}
+    fig = figs.new()
+    axes = fig.subplots(1, 2, width_ratios=[1, 1.3])
+    panels = ((axes[0], "mm", 1.0, "error, mm", "length parameters (l, d)"),
+              (axes[1], "rad", 1000.0, "error, mrad", "angle parameters (α, β, θ)"))
+    for ax, unit, scale, ylabel, title in panels:
+        names = [n for n in fit.identified if FIELD_UNITS[n.rstrip("0123456789")] == unit]
+        ax.set_title(title)
+        ax.set_ylabel(ylabel)
+        if not names:
+            ax.text(0.5, 0.5, f"no {unit} parameter identified", transform=ax.transAxes, ha="center",
+                    va="center", color="0.4")
+            ax.set_xticks([])
+            continue
+        x = np.arange(len(names))
+        v = np.array([flat[n] for n in names]) * scale
+        u = np.array([fit.uncertainty[n] for n in names]) * scale
+        ax.axhline(0, color="0.4", linewidth=0.7)
+        ax.errorbar(x, v, yerr=2 * u, fmt="none", ecolor="0.2", elinewidth=1.2, capsize=5, capthick=1.2,
+                    label="± 2σ (labels: 1σ)", zorder=2)
+        ax.scatter(x, v, s=28, color=AFTER, zorder=3, label="identified error")
+        lo, hi = min(0.0, float(np.min(v - 2 * u))), max(0.0, float(np.max(v + 2 * u)))
+        pad = 0.16 * max(hi - lo, 1e-12)
+        ax.set_ylim(lo - pad, hi + pad)
+        for xi, vi, ui in zip(x, v, u, strict=True):
+            text = f"±{ui * 1000:.1f} µm" if unit == "mm" else f"±{ui * 1000:.1f} µrad"
+            ax.annotate(text, (xi, vi + 2 * ui if vi >= 0 else vi - 2 * ui), xytext=(0, 5 if vi >= 0 else -12),
+                        textcoords="offset points",
+                        ha="center", fontsize=7, color="0.3")
+        ax.set_xticks(x)
+        ax.set_xticklabels([_pretty_param(n) for n in names], rotation=0 if len(names) <= 6 else 45)
+        ax.set_xlim(-0.75, len(names) - 0.25)
+        ax.grid(axis="x", visible=False)
+        ax.legend(loc="best", frameon=True, framealpha=0.9)
+    fig.suptitle(f"Identified errors with 2σ uncertainty ({len(fit.identified)} identified, "
+                 f"{len(fit.fixed)} fixed at 0)", fontsize=10.5)
+    figs.save(fig, "identified_errors")
+
+
+_GREEK = {"alpha": "α", "beta": "β", "theta": "θ"}
+
+
+def _pretty_param(name: str) -> str:
+    field = name.rstrip("0123456789")
+    return _GREEK.get(field, field) + name[len(field):]
+
+
+# ---------------------------------------------------------------------------------------- HTML
+
+def _fmt(v, digits: int = 4) -> str:
+    """As `ccmma verify` prints a number, mm."""
+    return "-" if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
+
+
+def _e(text) -> str:
+    return html.escape(str(text), quote=True)
+
+
+def _td(value, digits: int = 4, text: str | None = None) -> str:
+    if isinstance(value, float | np.floating):
+        shown = text if text is not None else _fmt(value, digits)
+        return f'<td class="num" title="{float(value)!r}">{_e(shown)}</td>'
+    if isinstance(value, int | np.integer):
+        return f'<td class="num">{int(value)}</td>'
+    return f"<td>{_e(value)}</td>"
+
+
+def _table(tid: str, caption: str, header: list[str], rows: list[list[str]]) -> str:
+    head = "".join(f"<th>{_e(h)}</th>" for h in header)
+    body = "\n".join("<tr>" + "".join(r) + "</tr>" for r in rows)
+    return (f'<table id="{_e(tid)}">\n<caption>{_e(caption)}</caption>\n<thead><tr>{head}</tr></thead>\n'
+            f"<tbody>\n{body}\n</tbody>\n</table>")
+
+
+def _stats_table(tid: str, caption: str, rep: dict) -> str:
+    rows = []
+    for key in ("max", "mean", "std", "count"):
+        cells = [f"<th>{key}</th>"]
+        for kind in ("position", "length"):
+            for stage in ("before", "after"):
+                v = rep[stage][kind][key]
+                cells.append(_td(int(v) if key == "count" else float(v)))
+        rows.append(cells)
+    return _table(tid, caption, ["", "position before", "position after", "length before", "length after"], rows)
+
+
+def _spat_table(tid: str, caption: str, spat: list[dict]) -> str:
+    rows = [[_td(r["placement"]), _td(r["hole"]), _td(r["samples"]), _td(r["spat_2rms"]), _td(r["max_deviation"]),
+             _td(r["spread_x"]), _td(r["spread_y"]), _td(r["spread_z"])] for r in spat]
+    return _table(tid, caption, ["placement", "hole", "samples", "2·RMS", "max dev", "X (max-min)/2",
+                                 "Y (max-min)/2", "Z (max-min)/2"], rows)
+
+
+def _length_table(tid: str, caption: str, lengths: list[dict]) -> str:
+    rows = [[_td(r["nominal_mm"], text=f"{r['nominal_mm']:g}"), _td(r["count"]), _td(r["mean"]), _td(r["max"]),
+             _td(r["mean_signed"])] for r in lengths]
+    return _table(tid, caption, ["nominal", "count", "mean |error|", "max |error|", "mean signed"], rows)
+
+
+def _figure(key: str, alt: str, caption: str) -> str:
+    return (f'<figure><img src="{FIGURES[key]}" alt="{_e(alt)}" width="770" height="495">'
+            f"<figcaption>{_e(caption)}</figcaption></figure>")
+
+
+CSS = """
+body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; color: #1d2430; max-width: 1120px;
+       margin: 2em auto; padding: 0 1.2em; line-height: 1.45; }
+h1 { font-size: 1.6em; margin-bottom: 0.2em; } h2 { margin-top: 1.8em; border-bottom: 1px solid #d5dae1; }
+.muted { color: #5f6b7a; font-size: 0.9em; }
+table { border-collapse: collapse; margin: 0.8em 0 1.4em; font-size: 0.92em; }
+caption { text-align: left; font-weight: 600; padding-bottom: 0.35em; }
+th, td { border: 1px solid #d5dae1; padding: 0.25em 0.65em; }
+thead th { background: #eef1f5; } tbody th { text-align: left; background: #f7f8fa; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; font-family: ui-monospace, Menlo, Consolas, monospace; }
+table.meta td:first-child { color: #5f6b7a; }
+figure { margin: 1em 0 1.6em; } figure img { max-width: 100%; height: auto; border: 1px solid #e3e6ea; }
+figcaption { color: #5f6b7a; font-size: 0.9em; max-width: 770px; }
+.warn { background: #fff6e0; border-left: 4px solid #d9730d; padding: 0.4em 0.8em; }
+code { font-family: ui-monospace, Menlo, Consolas, monospace; font-size: 0.92em; }
+"""
+
+IMGCHECK = """<script>
+// Reports whether every figure could be loaded (used by the tests; harmless otherwise).
+window.addEventListener("load", function () {
+  var imgs = Array.prototype.slice.call(document.images);
+  var ok = imgs.filter(function (im) { return im.complete && im.naturalWidth > 0; }).length;
+  var div = document.createElement("div");
+  div.id = "imgcheck";
+  div.className = "muted";
+  div.textContent = "figures: " + ok + " loaded of " + imgs.length;
+  document.body.appendChild(div);
+});
+</script>"""
+
+
+def _session_section(i: int, rep: dict) -> str:
+    name = Path(rep["session"]).name or rep["session"]
+    imp = rep["improvement"]
+    parts = [f'<h2 id="session-{i}">Verification on {_e(name)}</h2>',
+             f'<p class="muted">{_e(rep["session"])}: {rep["samples"]} samples, every one counted (as '
+             f"<code>ccmma verify</code> does). Improvement: mean position error {imp['position_mean']:.2f}×, "
+             f"max length error {imp['length_max']:.2f}×; largest 2·RMS {rep['max_spat']:.4f} mm.</p>",
+             _stats_table(f"stats-{i}", f"{name}: errors, mm", rep),
+             _spat_table(f"spat-{i}", "single-point articulation per hole, after calibration (mm; 2·RMS with n - 1)",
+                         rep["spat"]),
+             _length_table(f"length-{i}", "length errors by nominal distance, after calibration (mm)",
+                           rep["length_by_distance"])]
+    return "\n".join(parts)
+
+
+def render_html(fit: Fitted, tables: dict, session_reports: list[dict], calibration_h5: Path) -> str:
+    doc = fit.document
+    o = doc.get("optimizer") or {}
+    g = o.get("gsaa") or {}
+    info = doc.get("session") or {}
+    rej = doc.get("rejection") or {}
+    excluded = rej.get("excluded") or []
+    imp = tables["improvement"]
+    run = doc.get("run") or {}
+    arm = doc.get("arm", "?")
+
+    def num(v, spec=".6g"):
+        return "-" if v is None else format(v, spec)
+
+    meta_rows = [
+        ("calibration", str(calibration_h5)),
+        ("arm", arm),
+        ("session", info.get("path", "")),
+        ("session SHA-256", info.get("sha256", "")),
+        ("samples", f"{info.get('samples_used', tables['samples'])} used of {info.get('samples', '?')}"),
+        ("placements / holes / hole pairs", f"{info.get('placements', '?')} / {info.get('holes', '?')} / "
+                                            f"{info.get('hole_pairs', '?')}"),
+        ("identifiability", f"rank {doc.get('rank', '?')}, condition number {num(doc.get('condition_number'), '.3g')}"),
+        ("objective F, mm²", f"start {num(o.get('objective_start'))}, after GSAA {num(o.get('objective_gsaa'))} "
+                             f"({g.get('generations', '?')} generations, {g.get('evaluations', '?')} evaluations), "
+                             f"after polish {num(o.get('objective_polish'))}; seed {o.get('seed', '?')}"),
+        ("calibrated", f"{run.get('created', '?')} by ccmma {(doc.get('versions') or {}).get('ccmma', '?')}"),
+    ]
+    meta = "\n".join(f"<tr><td>{_e(k)}</td><td>{_e(v)}</td></tr>" for k, v in meta_rows)
+    used_note = (f"on the {tables['samples']} samples used in the fit" if not excluded else
+                 f"on the {tables['samples']} samples used in the fit; {len(excluded)} excluded as outliers are "
+                 "not counted here (<code>ccmma verify</code> on the whole session counts them)")
+    p = []
+    p.append(f"<h1>Calibration report: {_e(arm)}</h1>")
+    p.append(f'<p class="muted">Made by ccmma {_e(__version__)} on '
+             f"{_e(_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds'))} from {_e(calibration_h5.name)}. "
+             "Lengths in mm, angles in rad unless a figure says otherwise.</p>")
+    p.append(f'<table class="meta" id="meta"><tbody>\n{meta}\n</tbody></table>')
+    for w in doc.get("warnings") or []:
+        p.append(f'<p class="warn">warning: {_e(w)}</p>')
+    for n in o.get("notes") or []:
+        p.append(f'<p class="muted">note: {_e(n)}</p>')
+
+    p.append('<h2 id="statistics">Statistics before and after</h2>')
+    p.append(f"<p>MODEL.md §6, {used_note}. Improvement: mean position error {imp['position_mean']:.2f}×, "
+             f"max length error {imp['length_max']:.2f}×.</p>")
+    p.append(_stats_table("stats", "errors, mm (position: |p − c| per sample; length: per hole pair)", tables))
+    p.append(_figure("position_errors", "Histogram of the position errors before and after calibration, log "
+                     "scale in mm", "Position error of each sample from the centroid of its hole, before "
+                     "(nominal arm) and after calibration; the dashed lines are the means."))
+
+    p.append('<h2 id="articulation">Single-point articulation per hole</h2>')
+    p.append(_spat_table("spat", "single-point articulation per hole, after calibration (mm; 2·RMS with n - 1)",
+                         tables["spat"]))
+    p.append(f"<p>Largest 2·RMS: {tables['max_spat']:.4f} mm.</p>")
+    p.append(_figure("hole_deviations", "Scatter of each sample's x-y deviation from its hole's centroid and its "
+                     "z deviation per hole, in micrometres, after calibration",
+                     "Deviation of each sample from its hole's centroid after calibration, µm: x–y on the left, "
+                     "z per hole on the right."))
+
+    p.append('<h2 id="lengths">Lengths by nominal distance</h2>')
+    p.append(_length_table("length", "length errors by nominal distance, after calibration (mm)",
+                           tables["length_by_distance"]))
+    p.append(_figure("length_errors", "Scatter of the length error of every hole pair against its nominal distance, "
+                     "before and after calibration, in micrometres",
+                     "Signed length error of every hole pair (distance between the centroids minus the certified "
+                     "distance) against the nominal distance; before on the left, after on the right."))
+
+    p.append('<h2 id="errors">Identified errors</h2>')
+    rows = []
+    for name in fit.identified:
+        field = name.rstrip("0123456789")
+        j = int(name[len(field):]) - 1
+        value = float(fit.errors[j, list(FIELD_UNITS).index(field)])
+        rows.append([f"<td>{_e(name)}</td>", _td(value, text=f"{value:+.6f}"),
+                     _td(fit.uncertainty[name], text=f"{fit.uncertainty[name]:.6f}"), f"<td>{FIELD_UNITS[field]}</td>"])
+    p.append(_table("identified", f"identified errors (rank {doc.get('rank', '?')}, condition number "
+                    f"{num(doc.get('condition_number'), '.3g')})", ["parameter", "error", "uncertainty (1 sigma)",
+                                                                    "unit"], rows))
+    p.append(_figure("identified_errors", "Identified kinematic errors with two-sigma uncertainty bars, length "
+                     "parameters in mm and angle parameters in mrad",
+                     "Identified errors with ±2σ bars (the labels give 1σ); the bars are often smaller than the "
+                     "markers."))
+    reasons = doc.get("fixed_reasons") or {}
+    p.append(_table("fixed", "fixed at zero error (not identifiable from this session)", ["parameter", "reason"],
+                    [[f"<td>{_e(n)}</td>", f"<td>{_e(reasons.get(n, ''))}</td>"] for n in fit.fixed]))
+    if excluded:
+        p.append(f"<p>Excluded as outliers ({len(excluded)}), by the rule {_e(rej.get('rule', ''))}; the position "
+                 "error is after calibration, with every sample counted.</p>")
+        p.append(_table("excluded", f"excluded as outliers ({len(excluded)})",
+                        ["sample", "placement", "hole", "position error, mm"],
+                        [[_td(int(e["index"])), _td(int(e["placement"])), _td(int(e["hole"])),
+                          _td(float(e["error_mm"]))] for e in excluded]))
+    elif rej.get("enabled"):
+        p.append('<p class="muted">Outlier rejection: no sample excluded.</p>')
+
+    p.append('<h2 id="convergence">Optimizer</h2>')
+    p.append(_figure("convergence", "Best and mean objective per GSAA generation on a log scale, with the "
+                     "temperature on a second axis", "Best and population-mean objective F per generation (log "
+                     "scale) and the annealing temperature (right axis)." + (
+                         f" The GSAA ran before the {len(excluded)} outliers were excluded, so its curve includes "
+                         f"them; the final F is on the {tables['samples']} samples used."
+                         if excluded and o.get("objective_polish") is not None else "")))
+    for i, rep in enumerate(session_reports, 1):
+        p.append(_session_section(i, rep))
+    body = "\n".join(p)
+    title = f"ccmma calibration report: {arm}"
+    return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+            f'<meta name="viewport" content="width=device-width, initial-scale=1">\n<title>{_e(title)}</title>\n'
+            f"<style>{CSS}</style>\n</head>\n<body>\n{body}\n{IMGCHECK}\n</body>\n</html>\n")
+
+
+# ---------------------------------------------------------------------------------- make_report
+
+def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessions: list | None = None) -> dict:
+    """Write `out_dir/index.html` and the figures for a calibration NAME.h5.
+
+    `sessions` (paths or `Session` objects) are verified with the calibration and get their own
+    tables in the page. An existing non-empty `out_dir` is refused unless `force`, and then
+    replaced whole. Returns plain types: index, out_dir, figures, the fitted tables, the
+    verification reports."""
+    calibration_h5, out_dir = Path(calibration_h5), Path(out_dir)
+    _matplotlib()                              # fail early, before any work, when it is missing
+    _check_out_dir(out_dir, force)
+    fit = load_fitted(calibration_h5)
+    tables = fitted_tables(fit)
+    reports = []
+    if sessions:
+        from ccmma_cli.session import Session, read_session
+        from ccmma_cli.verify import load_calibration, verify_session
+        cal = load_calibration(calibration_h5)
+        for s in sessions:
+            reports.append(plain(verify_session(cal, s if isinstance(s, Session) else read_session(s))))
+    tmp = Path(tempfile.mkdtemp(prefix=TEMP_PREFIX + out_dir.name + "-", dir=out_dir.parent))
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())
+        import matplotlib
+        with matplotlib.rc_context(RC):
+            figs = _Figures(tmp)
+            fig_position_errors(figs, fit)
+            fig_hole_deviations(figs, fit)
+            fig_length_errors(figs, fit)
+            fig_convergence(figs, fit)
+            fig_identified(figs, fit)
+        (tmp / "index.html").write_text(render_html(fit, tables, reports, calibration_h5), encoding="utf-8")
+        (tmp / "tables.yaml").write_text(yaml.safe_dump({"fitted": tables, "sessions": reports}, sort_keys=False,
+                                                        allow_unicode=True, width=100), encoding="utf-8")
+        figures = [out_dir / p.name for p in figs.written]
+        _install(tmp, out_dir, force)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return {"index": str(out_dir / "index.html"), "out_dir": str(out_dir), "figures": [str(p) for p in figures],
+            "tables": str(out_dir / "tables.yaml"), "fitted": tables, "sessions": reports}
+
+
+__all__ = ["FIGURES", "INSTALL_HINT", "ReportError", "fitted_tables", "load_fitted", "make_report", "render_html"]

@@ -1,0 +1,176 @@
+"""`ccmma measure`: calibrated probe coordinates and the reach envelope."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from scipy.spatial import ConvexHull
+from typer.testing import CliRunner
+
+from ccmma_cli import reference
+from ccmma_cli.arm import load_arm
+from ccmma_cli.cli import app
+from ccmma_cli.measure import envelope, measure_points
+from ccmma_cli.session import read_session
+from ccmma_cli.verify import load_calibration
+
+SAMPLES = Path(__file__).resolve().parent.parent / "sample_sessions"
+PAPER = SAMPLES / "paper-table2.h5"
+COMPACT = SAMPLES / "compact-two-placements.h5"
+FIELDS = ("l", "d", "alpha", "beta", "theta")
+runner = CliRunner()
+
+
+def run(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+def assert_refused(result, *fragments):
+    assert result.exit_code == 2, result.output
+    text = " ".join(result.output.split())
+    for frag in fragments:
+        assert frag in text, (frag, text)
+    assert "Traceback" not in result.output
+
+
+def read_points(path: Path) -> tuple[list[str], dict[str, np.ndarray]]:
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    header, body = rows[0], np.array(rows[1:], dtype=float)
+    return header, {name: body[:, k] for k, name in enumerate(header)}
+
+
+def independent_positions(cal_yaml: Path, readings: np.ndarray) -> np.ndarray:
+    """The 4x4-matrix twin with the errors table read straight from the YAML."""
+    doc = yaml.safe_load(cal_yaml.read_text())
+    errors = np.array([[row[f] for f in FIELDS] for row in doc["errors"]])
+    arm = load_arm(doc["arm"])
+    return reference.positions(readings, arm.revolute, arm.nominal, errors, arm.tool_mm)
+
+
+@pytest.fixture(scope="module")
+def cal(tmp_path_factory):
+    d = tmp_path_factory.mktemp("measure")
+    r = run("calibrate", PAPER, "-o", d / "cal", "-q")
+    assert r.exit_code == 0, r.output
+    return d / "cal.yaml"
+
+
+def test_measure_a_session_equals_the_independent_forward_kinematics(cal, tmp_path):
+    r = run("measure", cal, PAPER, "-o", tmp_path / "p.csv", "--json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["n_points"] == 500 and doc["output"] == str(tmp_path / "p.csv") and "envelope" not in doc
+    header, cols = read_points(tmp_path / "p.csv")
+    assert header == ["sample", "x_mm", "y_mm", "z_mm", "hole", "placement", "time"]
+    s = read_session(PAPER)
+    expected = independent_positions(cal, s.readings)
+    got = np.stack([cols["x_mm"], cols["y_mm"], cols["z_mm"]], axis=1)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(cols["sample"], np.arange(500))
+    np.testing.assert_array_equal(cols["hole"], s.hole)
+    np.testing.assert_array_equal(cols["placement"], s.placement)
+    np.testing.assert_array_equal(cols["time"], s.time_s)
+    # the calibrated points differ from the nominal arm's by far more than the tolerance
+    nominal = reference.positions(s.readings, load_arm("ccmma-4dof").revolute, load_arm("ccmma-4dof").nominal,
+                                  np.zeros((4, 5)), np.zeros(3))
+    assert np.max(np.abs(got - nominal)) > 0.1
+
+
+def test_measure_a_csv_log_without_holes(cal, tmp_path):
+    s = read_session(PAPER)
+    deg = s.readings.copy()
+    deg[:, 1:] = np.rad2deg(deg[:, 1:])
+    with open(tmp_path / "log.csv", "w", newline="") as fh:
+        w = csv.writer(fh, delimiter=";")
+        w.writerow(["q4", "z1", "q2", "q3"])
+        w.writerows([[repr(float(v)) for v in row[[3, 0, 1, 2]]] for row in deg])
+    r = run("measure", cal, tmp_path / "log.csv", "-o", tmp_path / "p.csv", "--angle-unit", "deg",
+            "--delimiter", ";")
+    assert r.exit_code == 0, r.output
+    header, cols = read_points(tmp_path / "p.csv")
+    assert header == ["sample", "x_mm", "y_mm", "z_mm"]
+    got = np.stack([cols["x_mm"], cols["y_mm"], cols["z_mm"]], axis=1)
+    np.testing.assert_allclose(got, independent_positions(cal, s.readings), rtol=0, atol=1e-9)
+    # the library gives the same
+    np.testing.assert_allclose(measure_points(load_calibration(cal), s.readings), got, rtol=0, atol=1e-9)
+
+
+def test_envelope_matches_ptp_and_scipys_hull(cal, tmp_path):
+    r = run("measure", cal, PAPER, "-o", tmp_path / "p.csv", "--envelope", "--json")
+    assert r.exit_code == 0, r.output
+    env = json.loads(r.stdout)["envelope"]
+    _, cols = read_points(tmp_path / "p.csv")
+    pts = np.stack([cols["x_mm"], cols["y_mm"], cols["z_mm"]], axis=1)
+    np.testing.assert_allclose([env["axes"][a]["range_mm"] for a in "xyz"], np.ptp(pts, axis=0), rtol=0, atol=1e-9)
+    np.testing.assert_allclose([env["axes"][a]["min_mm"] for a in "xyz"], pts.min(axis=0), rtol=0, atol=1e-9)
+    hull = ConvexHull(pts)
+    assert not env["hull"]["degenerate"]
+    np.testing.assert_allclose(env["hull"]["volume_mm3"], hull.volume, rtol=1e-9)
+    np.testing.assert_allclose(env["hull"]["area_mm2"], hull.area, rtol=1e-9)
+    assert env["hull"]["volume_mm3"] > 1.0
+    r = run("measure", cal, PAPER, "-o", tmp_path / "q.csv", "--envelope")
+    assert r.exit_code == 0 and "convex hull: volume" in r.output and "range" in r.output
+
+
+def test_a_flat_set_is_reported_degenerate_not_a_crash(cal, tmp_path):
+    # the simulated single horizontal placement is not exactly flat (seating noise, identified tilts) ...
+    s = read_session(PAPER)
+    pts = measure_points(load_calibration(cal), s.readings)
+    assert np.ptp(pts[:, 2]) > 0.01
+    # ... but the nominal arm (all axes exactly vertical) at one screw height is: z is one number
+    doc = yaml.safe_load(cal.read_text())
+    doc["errors"] = [dict.fromkeys(FIELDS, 0.0) for _ in doc["errors"]]
+    (tmp_path / "zero.yaml").write_text(yaml.safe_dump(doc))
+    deg = np.rad2deg(s.readings[:, 1:])
+    lines = ["z1,q2,q3,q4"] + [",".join(["12.5", *(repr(float(v)) for v in row)]) for row in deg]
+    (tmp_path / "flat.csv").write_text("\n".join(lines) + "\n")
+    r = run("measure", tmp_path / "zero.yaml", tmp_path / "flat.csv", "-o", tmp_path / "p.csv", "--angle-unit",
+            "deg", "--envelope", "--json")
+    assert r.exit_code == 0, r.output
+    env = json.loads(r.stdout)["envelope"]
+    assert env["axes"]["z"]["range_mm"] == 0.0
+    h = env["hull"]
+    assert h["degenerate"] and h["volume_mm3"] == 0.0 and h["rank"] == 2 and "one plane" in h["reason"]
+    assert h["planar_area_mm2"] > 0
+    r = run("measure", tmp_path / "zero.yaml", tmp_path / "flat.csv", "-o", tmp_path / "p.csv", "--force",
+            "--angle-unit", "deg", "--envelope")
+    assert r.exit_code == 0 and "volume 0" in r.output and "one plane" in " ".join(r.output.split())
+
+
+def test_envelope_of_constructed_degenerate_sets():
+    rng = np.random.default_rng(5)
+    flat = np.c_[rng.uniform(0, 100, (40, 2)), np.full(40, 3.0)]
+    env = envelope(flat)
+    assert env["hull"]["degenerate"] and env["hull"]["volume_mm3"] == 0.0 and env["hull"]["rank"] == 2
+    square = np.array([[0, 0, 1], [10, 0, 1], [0, 10, 1], [10, 10, 1], [5, 5, 1.0]])
+    np.testing.assert_allclose(envelope(square)["hull"]["planar_area_mm2"], 100.0)
+    line = np.outer(np.linspace(0, 1, 7), [1.0, 2.0, 3.0])
+    assert "one line" in envelope(line)["hull"]["reason"]
+    assert envelope(np.ones((3, 3)))["hull"]["rank"] == 0
+    few = envelope(rng.normal(size=(3, 3)))["hull"]
+    assert few["degenerate"] and "at least 4" in few["reason"]
+    cube = np.array([[x, y, z] for x in (0, 2.0) for y in (0, 3.0) for z in (0, 4.0)])
+    h = envelope(cube)["hull"]
+    assert not h["degenerate"]
+    np.testing.assert_allclose([h["volume_mm3"], h["area_mm2"]], [24.0, 52.0])
+
+
+def test_measure_refuses_an_existing_output_and_another_arms_log(cal, tmp_path):
+    out = tmp_path / "p.csv"
+    out.write_text("keep me")
+    assert_refused(run("measure", cal, PAPER, "-o", out), "exists", "--force")
+    assert out.read_text() == "keep me"
+    r = run("measure", cal, PAPER, "-o", out, "--force")
+    assert r.exit_code == 0 and out.read_text().startswith("sample,")
+    assert_refused(run("measure", cal, COMPACT, "-o", tmp_path / "c.csv"), "compact-4dof", "ccmma-4dof")
+    (tmp_path / "q.csv").write_text("q1,q2,q3,q4\n1,0.1,0.2,0.3\n")
+    assert_refused(run("measure", cal, tmp_path / "q.csv", "-o", tmp_path / "c.csv"), "unknown column 'q1'",
+                   "ccmma-4dof")
+    assert_refused(run("measure", cal, tmp_path / "missing.h5", "-o", tmp_path / "c.csv"), "missing.h5")
+    assert not (tmp_path / "c.csv").exists()
