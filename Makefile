@@ -5,12 +5,12 @@ BIN    := $(VENV)/bin
 QUICK  ?=
 DEMO_SESSION ?= sample_sessions/paper-table2.h5
 
-.PHONY: install demo test lint bench clean
+.PHONY: install demo test lint bench browser clean
 
 $(BIN)/ccmma: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,plot]'
 	@touch $@
 
 install: $(BIN)/ccmma
@@ -28,6 +28,9 @@ lint: install
 
 bench: install
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python benchmarks/run.py $(if $(QUICK),--quick,)
+
+browser:  # Debian's headless Chromium, for the report's browser test (skipped without it)
+	command -v chromium >/dev/null || (apt-get update -qq && apt-get install -y -qq chromium)
 
 clean:
 	rm -rf build .pytest_cache

@@ -475,6 +475,27 @@ def measure(
         err.print(f"wrote {output}: {points.shape[0]} points, arm {cal.arm.name}")
 
 
+# ------------------------------------------------------------------------------------ report
+
+@app.command()
+def report(
+    calibration: Annotated[Path, typer.Argument(help="Calibration file (NAME.h5, or NAME.yaml beside it).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Folder for index.html and the PNG figures.")],
+    sessions: Annotated[list[Path] | None, typer.Argument(help="More sessions to verify in the report.")] = None,
+    force: Annotated[bool, typer.Option(help="Replace an existing report folder.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the report's paths and tables as JSON.")] = False,
+):
+    """Figures (errors before/after, hole deviations, lengths, convergence, identified errors) and an HTML page."""
+    with _edge():
+        from ccmma_cli.report import make_report
+        with err.status("drawing the report"):
+            rep = make_report(calibration, output, force=force, sessions=sessions)
+        if as_json:
+            _print_json(rep)
+        else:
+            err.print(f"wrote {rep['index']} and {len(rep['figures'])} figures")
+
+
 # ------------------------------------------------------------------------------------ plan
 
 @app.command()
