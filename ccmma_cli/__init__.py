@@ -1,3 +1,12 @@
 """ccmma: kinematic calibration of articulated-arm coordinate measuring machines."""
 
+import os as _os
+
+# ccmma's matrices are small (a few thousand rows, tens of columns): a threaded BLAS gains
+# nothing on them and its threads fight numba's for the cores (measured on 2 cores: a 1545 x 20
+# pivoted QR took 100 ms with OpenBLAS threads against numba's, under 1 ms without). Set before
+# numpy is imported; a value the user set wins.
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    _os.environ.setdefault(_var, "1")
+
 __version__ = "0.1.0"

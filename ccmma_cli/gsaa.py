@@ -14,9 +14,17 @@ Where this departs from the paper, and why (docs/DESIGN.md has the measurements)
 - Metropolis acceptance compares a child with its own parent on the log scale,
   dE = log F_child - log F_parent, accepted when dE < 0 or with probability exp(-dE / t)
   (the paper prints exp(dE / t), which exceeds 1 for a worse child).
-- Mutation is Gaussian with a per-gene scale proportional to the population's own spread
-  (plus a small floor), so steps shrink as the population converges; crossover is a blend
-  (BLX-alpha) with a tournament-selected mate.
+- Mutation is Gaussian with the population's own covariance (times `mutation_scale`, plus a
+  small floor), so steps shrink as it converges and follow a tilted, narrow valley of correlated
+  parameters (l2/l3/beta2 on the paper's arm) instead of shrinking in every direction at once;
+  crossover is a blend (BLX-alpha) with a mate chosen by a 3-way tournament.
+- Elitism keeps the best seen; a copy of it also replaces the worst while the worst is more than
+  `elite_gap` behind in log F (fast early descent), but not near the optimum, where copies would
+  collapse the population in a flat valley.
+- Reheat (simulated annealing's restart): when the best has improved by less than `reheat_rtol`
+  over `reheat_generations`, the population is spread again around the best (`reheat_scale` in
+  the unit box) and the temperature raised to `reheat_temperature`. Measured: without it 1-3 of
+  10 seeds stalled at 1.1-65x the floor with wide theta bounds.
 """
 
 from __future__ import annotations
@@ -39,9 +47,14 @@ class GsaaSettings:
     blend_alpha: float = 0.3
     mutation_scale: float = 0.5
     mutation_floor_scale: float = 1e-6
-    tournament_size: int = 2
+    tournament_size: int = 3
     stop_rtol: float = 1e-4
     stop_generations: int = 30
+    elite_gap: float = 0.5
+    reheat_rtol: float = 1e-3
+    reheat_generations: int = 12
+    reheat_scale: float = 0.005
+    reheat_temperature: float = 0.01
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,9 +97,21 @@ def blend_crossover(parents: np.ndarray, mates: np.ndarray, rng: np.random.Gener
     return parents + gamma * (mates - parents)
 
 
-def gaussian_mutation(u: np.ndarray, rng: np.random.Generator, sigma: np.ndarray) -> np.ndarray:
-    """Add N(0, sigma_gene) to every gene; sigma (n,) in unit-box units."""
-    return u + rng.standard_normal(u.shape) * sigma[None, :]
+def population_step(u: np.ndarray, scale: float, floor: float) -> np.ndarray:
+    """(n, n) lower-triangular L with L L^T = scale^2 cov(u) + floor^2 I: mutation steps shaped
+    like the population's own spread, so that they follow a narrow, tilted valley of the
+    objective instead of shrinking in every direction at once."""
+    n = u.shape[1]
+    cov = np.cov(u, rowvar=False).reshape(n, n) * scale ** 2 + floor ** 2 * np.eye(n)
+    try:
+        return np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:  # a degenerate population: fall back to the per-gene spread
+        return np.diag(np.sqrt(np.clip(np.diag(cov), floor ** 2, None)))
+
+
+def correlated_mutation(u: np.ndarray, rng: np.random.Generator, L: np.ndarray) -> np.ndarray:
+    """Add N(0, L L^T) to every individual."""
+    return u + rng.standard_normal(u.shape) @ L.T
 
 
 def reflect_into_box(u: np.ndarray) -> np.ndarray:
@@ -94,6 +119,14 @@ def reflect_into_box(u: np.ndarray) -> np.ndarray:
     u = np.abs(u)
     u = np.where(u > 1.0, 2.0 - u, u)
     return np.clip(u, 0.0, 1.0)
+
+
+def reheat_population(best_u: np.ndarray, P: int, rng: np.random.Generator, scale: float) -> np.ndarray:
+    """A new population around the best individual (kept as row 0): N(best, scale^2) per gene in
+    the unit box, reflected inside. Used when the search has stalled with a collapsed population."""
+    u = best_u[None, :] + scale * rng.standard_normal((P, best_u.size))
+    u[0] = best_u
+    return reflect_into_box(u)
 
 
 def metropolis(F_parent: np.ndarray, F_child: np.ndarray, t: float,
@@ -130,6 +163,8 @@ class Gsaa:
         self.temperature = settings.initial_temperature
         b = int(np.argmin(self.F))
         self.best_u, self.best_F = self.u[b].copy(), float(self.F[b])
+        self.reheats = 0
+        self._last_reheat = 0
         self.history = {"best": [self.best_F], "mean": [float(np.mean(self.F))],
                         "temperature": [self.temperature], "nfev": [self.nfev]}
 
@@ -159,8 +194,8 @@ class Gsaa:
         do_mut = rng.random(P) < pm
         mates = self.u[tournament(f, rng, P, s.tournament_size)]
         child = np.where(do_cross[:, None], blend_crossover(self.u, mates, rng, s.blend_alpha), self.u)
-        sigma = s.mutation_scale * self.u.std(axis=0) + s.mutation_floor_scale
-        child = np.where(do_mut[:, None], gaussian_mutation(child, rng, sigma), child)
+        L = population_step(self.u, s.mutation_scale, s.mutation_floor_scale)
+        child = np.where(do_mut[:, None], correlated_mutation(child, rng, L), child)
         child = reflect_into_box(child)
         changed = np.flatnonzero(do_cross | do_mut)
         F_child = self.F.copy()
@@ -173,24 +208,42 @@ class Gsaa:
         b = int(np.argmin(self.F))
         if self.F[b] < self.best_F:
             self.best_u, self.best_F = self.u[b].copy(), float(self.F[b])
-        else:  # elitism: the best seen is never lost
+        else:
+            # elitism: the best seen is never lost. While the worst is far behind (more than
+            # elite_gap in log F) a copy of the best also replaces it, which speeds the early
+            # descent; near the optimum, where the spread is small, copies would collapse the
+            # population's diversity in a flat valley, so the best is only put back if lost.
             w = int(np.argmax(self.F))
-            self.u[w], self.F[w] = self.best_u, self.best_F
+            far = np.log(self.F[w]) - np.log(max(self.best_F, 1e-300)) > s.elite_gap
+            if self.F[b] > self.best_F or far:
+                self.u[w], self.F[w] = self.best_u, self.best_F
         self.temperature *= s.cooling
         self.nit += 1
+        if self._stalled(s.reheat_generations, s.reheat_rtol) and self.nit - self._last_reheat >= s.reheat_generations:
+            # simulated-annealing reheat: the population has collapsed short of the optimum
+            # (a narrow valley of weakly determined parameters); spread it again around the elite
+            self.u = reheat_population(self.best_u, P, rng, s.reheat_scale)
+            self.F[0] = self.best_F
+            self.F[1:] = self._evaluate(self.u[1:])
+            self.nfev += P - 1
+            self.temperature = max(self.temperature, s.reheat_temperature)
+            self.reheats += 1
+            self._last_reheat = self.nit
         self.history["best"].append(self.best_F)
         self.history["mean"].append(float(np.mean(self.F)))
         self.history["temperature"].append(self.temperature)
         self.history["nfev"].append(self.nfev)
         return self.best_x, self.best_F
 
-    def converged(self) -> bool:
-        k = self.settings.stop_generations
+    def _stalled(self, k: int, rtol: float) -> bool:
         best = self.history["best"]
         if len(best) <= k:
             return False
         old = best[-1 - k]
-        return (old - best[-1]) <= self.settings.stop_rtol * abs(old)
+        return (old - best[-1]) <= rtol * abs(old)
+
+    def converged(self) -> bool:
+        return self._stalled(self.settings.stop_generations, self.settings.stop_rtol)
 
     def solve(self, callback: Callable | None = None, target: float | None = None) -> SolverResult:
         """Run generations until the stopping rule, the generation limit, a target objective,

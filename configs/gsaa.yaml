@@ -16,9 +16,14 @@ gsaa:
   crossover_floor: 0.5    # Eq. 5 floors: see docs/DESIGN.md for why the paper's form stalls
   mutation_floor: 0.2
   blend_alpha: 0.3
-  mutation_scale: 0.5     # Gaussian step, in units of the population's own spread per gene
+  mutation_scale: 0.5     # Gaussian step with the population's covariance, times this
   mutation_floor_scale: 1.0e-6
-  tournament_size: 2
+  tournament_size: 3      # mates are the best of 3 drawn at random
+  elite_gap: 0.5          # copy the best over the worst while the worst is > 0.5 log-units behind
+  reheat_rtol: 1.0e-3     # reheat when the best improved by less than this fraction ...
+  reheat_generations: 12  # ... over this many generations:
+  reheat_scale: 0.005     #   new population around the best, this spread in the unit box,
+  reheat_temperature: 0.01  #   and the temperature raised to at least this
   stop_rtol: 1.0e-4       # stop when the best objective improved by less than this fraction
   stop_generations: 30    # ... over this many generations
 polish:

@@ -39,66 +39,66 @@ values:
     rtol: 0.02
     atol: 2.0e-05
   after.position.max:
-    value: 3.842873762504349
+    value: 3.842873762503794
     rtol: 0.02
     atol: 2.0e-05
   after.position.mean:
-    value: 0.0653539585288974
+    value: 0.06535395852888723
     rtol: 0.02
     atol: 2.0e-05
   after.position.std:
-    value: 0.2966302306014973
+    value: 0.29663023060149324
     rtol: 0.02
     atol: 2.0e-05
   after.length.max:
-    value: 0.0694406421927738
+    value: 0.06944064219260326
     rtol: 0.02
     atol: 2.0e-05
   after.length.mean:
-    value: 0.016177059516831745
+    value: 0.016177059516804586
     rtol: 0.02
     atol: 2.0e-05
   after.length.std:
-    value: 0.02492148784065162
+    value: 0.024921487840598625
     rtol: 0.02
     atol: 2.0e-05
   after.max_spat:
-    value: 1.547840482105329
+    value: 1.5478404821050933
     rtol: 0.02
     atol: 2.0e-05
   objective_final:
-    value: 0.41234840099322567
+    value: 0.4123484009930949
     rtol: 0.02
     atol: 1.0e-09
   errors.l2:
-    value: 0.1631686706332902
+    value: 0.1631686706332781
     rtol: 0.02
     atol: 0.0010260710429409296
   errors.alpha2:
-    value: 0.003051843005746045
+    value: 0.0030518430057460224
     rtol: 0.02
     atol: 1.68449528552932e-06
   errors.l3:
-    value: -0.037457302820400856
+    value: -0.0374573028209869
     rtol: 0.02
     atol: 0.000839253979563379
   errors.alpha3:
-    value: 0.0015244904419168615
+    value: 0.0015244904419187957
     rtol: 0.02
     atol: 7.048992419473032e-06
   errors.beta3:
-    value: -0.000871139845931326
+    value: -0.0008711398459454911
     rtol: 0.02
     atol: 8.734635941315285e-06
   errors.theta3:
-    value: -0.00023124223025504517
+    value: -0.0002312422302540259
     rtol: 0.02
     atol: 1.9522789156792092e-06
   errors.l4:
-    value: 0.3302034242371305
+    value: 0.3302034242371475
     rtol: 0.02
     atol: 0.0008058840348828746
   errors.theta4:
-    value: 0.0018113202948262398
+    value: 0.0018113202948200455
     rtol: 0.02
     atol: 5.82722826588863e-06

@@ -39,66 +39,66 @@ values:
     rtol: 0.02
     atol: 2.0e-05
   after.position.max:
-    value: 0.0636191449384616
+    value: 0.06361914633161801
     rtol: 0.02
     atol: 2.0e-05
   after.position.mean:
-    value: 0.026943923230200128
+    value: 0.026943923327990057
     rtol: 0.02
     atol: 2.0e-05
   after.position.std:
-    value: 0.011614597647438166
+    value: 0.011614597421414704
     rtol: 0.02
     atol: 2.0e-05
   after.length.max:
-    value: 0.006215471832490493
+    value: 0.006215471894677194
     rtol: 0.02
     atol: 2.0e-05
   after.length.mean:
-    value: 0.0022168139631876076
+    value: 0.0022168139580568576
     rtol: 0.02
     atol: 2.0e-05
   after.length.std:
-    value: 0.0014876496439499602
+    value: 0.0014876496487132658
     rtol: 0.02
     atol: 2.0e-05
   after.max_spat:
-    value: 0.0648967147392101
+    value: 0.06489671390558724
     rtol: 0.02
     atol: 2.0e-05
   objective_final:
-    value: 0.4384552250852195
+    value: 0.43845522508523027
     rtol: 0.02
     atol: 1.0e-09
   errors.l2:
-    value: 0.1640336664835667
+    value: 0.16403366645108033
     rtol: 0.02
     atol: 9.756500786384258e-05
   errors.alpha2:
-    value: 0.0030565166233082184
+    value: 0.003056516623579298
     rtol: 0.02
     atol: 1.552182812846117e-07
   errors.l3:
-    value: -0.03697566192445874
+    value: -0.03697566339888704
     rtol: 0.02
     atol: 8.458698894010153e-05
   errors.alpha3:
-    value: 0.001529075235679731
+    value: 0.0015290751681836289
     rtol: 0.02
     atol: 6.890937898271998e-07
   errors.beta3:
-    value: -0.0008815380696313378
+    value: -0.0008815381065627005
     rtol: 0.02
     atol: 8.250080903660696e-07
   errors.theta3:
-    value: -0.00023407722729515995
+    value: -0.00023407722193335103
     rtol: 0.02
     atol: 1.9013659157539255e-07
   errors.l4:
-    value: 0.3288817092344758
+    value: 0.32888170940265304
     rtol: 0.02
     atol: 7.528670208308267e-05
   errors.theta4:
-    value: 0.001810852900311777
+    value: 0.001810852898197084
     rtol: 0.02
     atol: 5.765153049165226e-07

@@ -15,10 +15,12 @@ from ccmma_cli.gsaa import (
     GsaaSettings,
     adaptive_probability,
     blend_crossover,
-    gaussian_mutation,
+    correlated_mutation,
     log_fitness,
     metropolis,
+    population_step,
     reflect_into_box,
+    reheat_population,
     tournament,
 )
 
@@ -58,7 +60,8 @@ def test_operators_are_pure_functions_of_the_generator(seed, f, floor):
         lambda g: adaptive_probability(f, g, floor),
         lambda g: tournament(f, g, P, 2),
         lambda g: blend_crossover(u, mates, g, 0.3),
-        lambda g: gaussian_mutation(u, g, sigma),
+        lambda g: correlated_mutation(u, g, np.diag(sigma)),
+        lambda g: reheat_population(u[0], P, g, 0.01),
         lambda g: metropolis(F_parent, F_child, 0.5, g),
     ]
     for call in calls:
@@ -76,7 +79,8 @@ def test_operators_consume_the_generator():
     g = np.random.default_rng(0)
     assert not np.array_equal(adaptive_probability(f, g, 0.0), adaptive_probability(f, g, 0.0))
     u = np.random.default_rng(1).random((50, 3))
-    assert not np.array_equal(gaussian_mutation(u, g, np.ones(3)), gaussian_mutation(u, g, np.ones(3)))
+    L = np.eye(3)
+    assert not np.array_equal(correlated_mutation(u, g, L), correlated_mutation(u, g, L))
 
 
 @settings(max_examples=100, deadline=None)
@@ -258,3 +262,25 @@ def test_bad_bounds_are_refused():
         Gsaa(quadratic, np.ones(5), -np.ones(5), GsaaSettings(), np.random.default_rng(0))
     with pytest.raises(ValueError):
         Gsaa(quadratic, -np.ones(5), np.ones(4), GsaaSettings(), np.random.default_rng(0))
+
+
+def test_population_step_follows_the_population_shape():
+    """The mutation covariance is scale^2 cov(u) + floor^2 I: a population stretched along a
+    tilted line gives steps stretched along that line."""
+    rng = np.random.default_rng(3)
+    t = rng.standard_normal(400)
+    u = np.stack([0.5 + 0.1 * t, 0.5 + 0.1 * t + 0.001 * rng.standard_normal(400)], axis=1)
+    L = population_step(u, 0.5, 1e-6)
+    np.testing.assert_allclose(L @ L.T, 0.25 * np.cov(u, rowvar=False) + 1e-12 * np.eye(2), rtol=1e-12)
+    steps = correlated_mutation(np.zeros((5000, 2)), rng, L)
+    assert abs(np.corrcoef(steps.T)[0, 1]) > 0.99
+    # a degenerate population (all equal) still gives a valid step from the floor
+    L0 = population_step(np.full((10, 2), 0.3), 0.5, 1e-3)
+    np.testing.assert_allclose(L0 @ L0.T, 1e-6 * np.eye(2), rtol=1e-9, atol=1e-15)
+
+
+def test_reheat_keeps_the_best_and_stays_in_the_box():
+    best = np.array([0.0, 1.0, 0.5])
+    u = reheat_population(best, 50, np.random.default_rng(0), 0.05)
+    assert u.shape == (50, 3) and np.array_equal(u[0], best)
+    assert np.all((u >= 0) & (u <= 1)) and u[1:].std(axis=0).min() > 0.01
