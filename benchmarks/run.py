@@ -1,83 +1,134 @@
-"""`make bench`: kernel throughput of the population objective, numba vs the numpy reference.
+"""`make bench`: the benchmark suite of ccmma. Writes benchmarks/results.json and prints tables.
 
-Writes benchmarks/results.json and prints a table. Every figure is the median of several runs
-with its min and max; ratios are taken within the same run (absolute times drift here).
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/run.py [--quick] [--only kernel,scaling,floor,e2e]
+
+Sections (one top-level key each in results.json; every target as {"target", "value", "met"}):
+1. kernel      throughput of Objective.evaluate at P=200 x N=500: numba parallel, numba on one
+               thread, vectorized numpy (benchmarks/numpy_objective.py, checked against the kernel);
+2. scaling     time per population evaluation for N = 100 .. 100,000 and P = 50, 200, 1,000; memory;
+3. floor       time to the noise floor (1.01 F* of the true errors) on the Table 2 session and on a
+               wide-theta session: GSAA, GSAA + LM polish, differential evolution, dual annealing,
+               least_squares;
+4. end_to_end  `ccmma calibrate` warm and cold against the dependency import time.
+
+Every figure is a median of several runs with its min and max; ratios are taken within one run
+(absolute times drift on a shared two-core machine: each section records the CPU time other
+processes used while it ran). --quick: fewer repeats and seeds, under 60 s.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import platform
-import time
+import os
+import sys
 from pathlib import Path
 
-import numba
-import numpy as np
+_OPENBLAS_AT_START = os.environ.get("OPENBLAS_NUM_THREADS")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # before numpy is imported: OpenBLAS threads fight numba's
+_ROOT = Path(__file__).resolve().parent.parent
+if str(_ROOT) not in sys.path:
+    sys.path.insert(0, str(_ROOT))
 
-from ccmma_cli import reference
-from ccmma_cli.arm import PAPER_TABLE2, load_arm
-from ccmma_cli.objective import Objective
-from ccmma_cli.simulate import Placement, simulate_session
-
-HERE = Path(__file__).resolve().parent
+SECTIONS = ("kernel", "scaling", "floor", "end_to_end")
 
 
-def timed(fn, repeats: int) -> dict:
-    fn()  # warm-up (compilation, caches)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return {"median_s": float(np.median(times)), "min_s": float(np.min(times)), "max_s": float(np.max(times)),
-            "repeats": repeats}
+def _machine() -> dict:
+    import platform
+
+    import h5py
+    import numba
+    import numpy as np
+    import scipy
+
+    return {"python": platform.python_version(), "executable": sys.executable, "platform": platform.platform(),
+            "cpu_count": os.cpu_count(), "numpy": np.__version__, "numba": numba.__version__,
+            "scipy": scipy.__version__, "h5py": h5py.__version__, "numba_threads": numba.get_num_threads(),
+            "threading_layer": None, "openblas_num_threads_at_start": _OPENBLAS_AT_START,
+            "openblas_num_threads_set_at_start": _OPENBLAS_AT_START is not None,
+            "openblas_num_threads_used": os.environ.get("OPENBLAS_NUM_THREADS"),
+            "numba_threading_layer_env": os.environ.get("NUMBA_THREADING_LAYER"),
+            "loadavg_at_start": list(os.getloadavg())}
 
 
-def kernel_throughput(P: int, N: int, repeats: int) -> dict:
-    arm = load_arm("ccmma-4dof")
-    session, _ = simulate_session(arm, PAPER_TABLE2, [Placement(700, -450, 0, 90)],
-                                  poses_per_hole=N // 10, seed=0)
-    obj = Objective.from_session(arm, session)
-    pop = np.random.default_rng(0).normal(scale=1e-3, size=(P, 20))
-    out = {}
-    threads = numba.get_num_threads()
-    for n_threads in sorted({1, threads}):
-        numba.set_num_threads(n_threads)
-        out[f"numba_{n_threads}_threads"] = timed(lambda: obj.evaluate(pop), repeats)
-    numba.set_num_threads(threads)
+def main(argv=None) -> int:
+    import argparse
+    import json
+    import time
 
-    def numpy_reference():
-        # the numpy twin: positions by 4x4 products for each individual, then the centroid form
-        for e in pop[: max(1, P // 20)]:
-            pos = reference.positions(session.readings, arm.revolute, arm.nominal, e.reshape(4, 5), arm.tool_mm)
-            reference.objective(pos, session.hole, session.placement, session.board_positions_mm)
+    import numba
 
-    ref = timed(numpy_reference, max(1, repeats // 5))
-    scale = P / max(1, P // 20)  # the reference runs a twentieth of the population
-    out["numpy_reference"] = {k: (v * scale if k.endswith("_s") else v) for k, v in ref.items()}
-    for v in out.values():
-        v["ns_per_position"] = v["median_s"] / (P * N) * 1e9
-        v["evaluations_per_s"] = P / v["median_s"]
-    return out
+    from benchmarks import end_to_end, floor, kernel, scaling
+    from benchmarks.common import HERE, CpuMonitor, table, wait_for_quiet
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repeats and seeds (under 60 s)")
+    ap.add_argument("--only", default=",".join(SECTIONS), help="comma-separated sections to run")
+    ap.add_argument("--output", default=str(HERE / "results.json"))
+    ap.add_argument("--max-wait", type=float, default=None,
+                    help="seconds to wait before each section for other processes to go quiet (default: full 20, "
+                         "quick 0)")
+    args = ap.parse_args(argv)
+    only = [s.strip() for s in args.only.split(",") if s.strip()]
+    unknown = sorted(set(only) - set(SECTIONS))
+    if unknown:
+        ap.error(f"unknown sections {unknown}; choose from {list(SECTIONS)}")
+    modules = {"kernel": kernel, "scaling": scaling, "floor": floor, "end_to_end": end_to_end}
+    max_wait = args.max_wait if args.max_wait is not None else (0.0 if args.quick else 20.0)
+    t_start = time.perf_counter()
+    results: dict = {"machine": _machine(), "mode": "quick" if args.quick else "full"}
+    for name in SECTIONS:
+        if name not in only:
+            continue
+        quiet = wait_for_quiet(max_wait) if max_wait > 0 else None
+        with CpuMonitor() as mon:
+            res = modules[name].run(args.quick)
+        res["section_cpu"] = mon.to_dict()
+        res["section_cpu"]["wait_for_quiet"] = quiet
+        results[name] = res
+        print(modules[name].render(res))
+        oc = res["section_cpu"]["other_processes_cores"]
+        note = f"{name}: {mon.wall_s:.1f} s"
+        if oc is not None:
+            note += f"; other processes used {oc:.2f} cores meanwhile"
+        if quiet is not None:
+            note += (f"; waited {quiet['waited_s']:.1f} s for a quiet machine: "
+                     f"{'found' if quiet['quiet'] else 'not found'}")
+        print(f"   [{note}]\n", flush=True)
+    results["machine"]["threading_layer"] = numba.threading_layer()
+    results["machine"]["loadavg_at_end"] = list(os.getloadavg())
+    results["total_wall_s"] = time.perf_counter() - t_start
+
+    summary, rows = [], []
+    for name in SECTIONS:
+        for key, t in results.get(name, {}).get("targets", {}).items():
+            summary.append({"section": name, "name": key, **t})
+            v = t["value"]
+            shown = f"{v:.3g}{' ' + t['unit'] if t.get('unit') else ''}" if isinstance(v, float) else str(v)
+            oc = results[name]["section_cpu"]["other_processes_cores"]
+            rows.append([f"{name}.{key}", "MET" if t["met"] else "NOT MET", shown,
+                         "-" if oc is None else f"{oc:.2f}", t["target"]])
+    results["targets"] = summary
+    Path(args.output).write_text(json.dumps(results, indent=2, default=_json_default) + "\n")
+    print(table(f"targets ({results['mode']} run, {results['total_wall_s']:.1f} s)",
+                ["target", "status", "value", "other load", "requirement"], rows))
+    print("   other load: cores' worth of CPU that other processes used while the section ran (of "
+          f"{os.cpu_count()}); the figures are medians, the min of each is in the section tables")
+    print(f"wrote {args.output}")
+    return 0
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true")
-    args = ap.parse_args()
-    repeats = 5 if args.quick else 20
-    res = {"machine": {"python": platform.python_version(), "numba": numba.__version__,
-                       "numpy": np.__version__, "threads": numba.get_num_threads(),
-                       "threading_layer": None},
-           "kernel_P200_N500": kernel_throughput(200, 500, repeats)}
-    res["machine"]["threading_layer"] = numba.threading_layer()
-    (HERE / "results.json").write_text(json.dumps(res, indent=2) + "\n")
-    print(f"{'kernel (P=200, N=500)':28s} {'median ms':>10s} {'ns/position':>12s} {'evals/s':>12s}")
-    for name, v in res["kernel_P200_N500"].items():
-        print(f"{name:28s} {v['median_s'] * 1e3:10.3f} {v['ns_per_position']:12.2f} {v['evaluations_per_s']:12.0f}")
-    print(f"wrote {HERE / 'results.json'}")
+def _json_default(o):
+    import numpy as np
+
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.bool_):
+        return bool(o)
+    raise TypeError(f"not JSON serializable: {type(o).__name__}")
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The `make bench` suite (see run.py). Not part of the installed package."""

@@ -1,0 +1,148 @@
+"""Section 4: `ccmma calibrate` end to end, against importing ccmma's dependencies alone.
+
+Subprocesses of the same interpreter (sys.executable), from the repository root:
+- warm: `python -m ccmma_cli calibrate sample_sessions/paper-table2.h5 -o TMP/x -q --force` after
+  one untimed warm-up run (the numba cache in ccmma_cli/__pycache__ is then current; --quick warms
+  up with the cache probe below instead);
+- imports: `python -c 'import numpy, numba, scipy, h5py, typer, rich, yaml'`;
+  warm and import runs alternate, so a burst of load from elsewhere hits both;
+- cold: the same calibrate with NUMBA_CACHE_DIR set to a fresh empty folder; compile = cold - warm;
+- warm with NUMBA_NUM_THREADS=1 (not a target, full run only: on a shared two-core machine a
+  parallel launch waits for a descheduled worker).
+For the breakdown: `python -c 'import ccmma_cli.cli, ccmma_cli.calibration, ...'` (ccmma's own
+imports; full run only), the first kernel calls of a fresh process (loading the cache), and calibrate() called
+in this process (the computation itself; full run only).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.common import ROOT, TABLE2_SESSION, mmm, spread, table, target
+from ccmma_cli.arm import load_arm
+from ccmma_cli.calibration import calibrate
+from ccmma_cli.session import read_session
+from ccmma_cli.settings import load_optimizer
+
+WARM_RATIO_TARGET = 1.5
+COLD_TARGET_S = 10.0
+IMPORTS = "import numpy, numba, scipy, h5py, typer, rich, yaml"
+CCMMA_IMPORTS = ("import ccmma_cli.cli, ccmma_cli.calibration, ccmma_cli.result, ccmma_cli.session, "
+                 "ccmma_cli.settings")
+CACHE_PROBE = """
+import json, time
+t0 = time.perf_counter()
+import numpy as np
+from ccmma_cli.arm import load_arm
+from ccmma_cli.objective import Objective
+from ccmma_cli.session import read_session
+s = read_session(%r)
+obj = Objective.from_session(load_arm(s.arm_name), s)
+t1 = time.perf_counter()
+obj.evaluate(np.zeros((2, obj.n_params)))
+t2 = time.perf_counter()
+obj.positions(np.zeros((2, obj.n_params)))
+t3 = time.perf_counter()
+print(json.dumps({"imports_and_setup_s": t1 - t0, "first_evaluate_s": t2 - t1, "first_positions_s": t3 - t2}))
+"""
+
+
+def _timed_run(cmd: list[str], env: dict | None = None) -> float:
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    dt = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({r.returncode}): {r.stderr.strip()[-500:]}")
+    return dt
+
+
+def run(quick: bool) -> dict:
+    repeats = 3 if quick else 5
+    cold_runs = 1 if quick else 2
+    session_rel = str(TABLE2_SESSION.relative_to(ROOT))
+    with tempfile.TemporaryDirectory(prefix="ccmma-bench-") as tmp:
+        out = str(Path(tmp) / "x")
+        calib = [sys.executable, "-m", "ccmma_cli", "calibrate", session_rel, "-o", out, "-q", "--force"]
+        imports = [sys.executable, "-c", IMPORTS]
+        ccmma_imports = [sys.executable, "-c", CCMMA_IMPORTS]
+        env = dict(os.environ)
+        env.pop("NUMBA_CACHE_DIR", None)
+        probe = [sys.executable, "-c", CACHE_PROBE % str(TABLE2_SESSION)]
+        # warm-up: the cache is current, the files are in the page cache (quick: the cheaper probe,
+        # which calls the same two kernels)
+        _timed_run(probe if quick else calib, env)
+        _timed_run(imports, env)
+        if not quick:
+            _timed_run(ccmma_imports, env)
+        warm, imp, own, one = [], [], [], []
+        env1 = dict(env, NUMBA_NUM_THREADS="1")
+        for _ in range(repeats):
+            warm.append(_timed_run(calib, env))
+            imp.append(_timed_run(imports, env))
+            if not quick:
+                own.append(_timed_run(ccmma_imports, env))
+                one.append(_timed_run(calib, env1))
+        cold = []
+        for _ in range(cold_runs):
+            with tempfile.TemporaryDirectory(prefix="ccmma-numba-cache-") as cache:
+                cold.append(_timed_run(calib, dict(env, NUMBA_CACHE_DIR=cache)))
+        r = subprocess.run(probe, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+        cache_probe = json.loads(r.stdout.strip().splitlines()[-1]) if r.returncode == 0 else {"error": r.stderr}
+    session = read_session(TABLE2_SESSION)
+    arm = load_arm(session.arm_name)
+    cfg = load_optimizer(None)
+    if not quick:
+        calibrate(arm, session, cfg, seed=0)
+    inproc = []
+    cal = None
+    for _ in range(0 if quick else repeats):   # full run only
+        t0 = time.perf_counter()
+        cal = calibrate(arm, session, cfg, seed=0)
+        inproc.append(time.perf_counter() - t0)
+    warm_m, imp_m = float(np.median(warm)), float(np.median(imp))
+    ratio = warm_m / imp_m
+    compile_s = [c - warm_m for c in cold]
+    res = {"command": " ".join(["python"] + calib[1:5] + ["-o", "TMP/x", "-q", "--force"]), "repeats": repeats,
+           "warm_calibrate_s": spread(warm), "dependency_imports_s": spread(imp), "ccmma_imports_s": spread(own),
+           "ratio_warm_over_imports": ratio,
+           "ratio_same_pair": spread(w / i for w, i in zip(warm, imp, strict=True)),
+           "warm_calibrate_one_numba_thread_s": spread(one),
+           "cold_calibrate_s": spread(cold), "cold_compile_s": spread(compile_s),
+           "fresh_process_cache_load": cache_probe,
+           "calibrate_in_process_s": spread(inproc),
+           "calibrate_in_process_detail": None if cal is None else {
+               "gsaa_nfev": int(cal.gsaa.nfev), "gsaa_generations": int(cal.gsaa.nit), "gsaa_wall_s": cal.gsaa.wall_s,
+               "polish_wall_s": None if cal.polish is None else cal.polish.wall_s}}
+    c = max(compile_s)
+    res["targets"] = {
+        "warm_vs_imports": target(f"calibrate warm <= {WARM_RATIO_TARGET:g}x the dependency imports, same run",
+                                  ratio, ratio <= WARM_RATIO_TARGET, unit="x", warm_s=warm_m, imports_s=imp_m),
+        "cold_compile": target(f"cold compile (cold - warm) <= {COLD_TARGET_S:g} s", c,
+                               c <= COLD_TARGET_S, unit="s"),
+    }
+    return res
+
+
+def render(res: dict) -> str:
+    cp = res["fresh_process_cache_load"]
+    rows = [["ccmma calibrate, warm numba cache", mmm(res["warm_calibrate_s"])],
+            ["import numpy, numba, scipy, h5py, typer, rich, yaml", mmm(res["dependency_imports_s"])],
+            ["ratio warm / imports (medians)", f"{res['ratio_warm_over_imports']:.2f}x"],
+            ["ratio warm / imports (same pair)", mmm(res["ratio_same_pair"])],
+            ["ccmma calibrate, warm, NUMBA_NUM_THREADS=1", mmm(res["warm_calibrate_one_numba_thread_s"])],
+            ["import ccmma_cli.cli, .calibration, .result, ... (all)", mmm(res["ccmma_imports_s"])],
+            ["fresh process: first evaluate (cache load)", f"{cp.get('first_evaluate_s', float('nan')):.3f}"],
+            ["fresh process: first positions (cache load)", f"{cp.get('first_positions_s', float('nan')):.3f}"],
+            ["calibrate() in this process (compute only)", mmm(res["calibrate_in_process_s"])],
+            ["ccmma calibrate, cold (empty NUMBA_CACHE_DIR)", mmm(res["cold_calibrate_s"])],
+            ["cold compile = cold - warm", mmm(res["cold_compile_s"])]]
+    return table(f"4. end to end ({res['repeats']} runs, seconds, median [min, max]): {res['command']}",
+                 ["what", "seconds"], rows)
