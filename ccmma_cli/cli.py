@@ -26,7 +26,15 @@ app = typer.Typer(no_args_is_help=True, add_completion=False, rich_markup_mode=N
                        "model, GSAA + Levenberg-Marquardt).")
 out = Console(highlight=False, soft_wrap=True)
 err = Console(stderr=True, highlight=False)
-_state = {"debug": False}
+_state = {"debug": False, "quiet": False}
+QUIET = Annotated[bool, typer.Option("--quiet", "-q", help="No progress and no informational messages "
+                                     "(warnings and errors still go to stderr).")]
+
+
+def _note(message: str) -> None:
+    """An informational message on stderr, unless --quiet."""
+    if not _state["quiet"]:
+        err.print(message)
 
 
 @contextlib.contextmanager
@@ -99,8 +107,10 @@ def simulate(
     outliers: Annotated[float, typer.Option(min=0, max=0.5, help="Fraction of slipped-needle samples.")] = 0.0,
     angle_unit: Annotated[str, typer.Option(help="Unit of revolute columns in the file: rad or deg.")] = "rad",
     force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
+    quiet: QUIET = False,
 ):
     """Simulate a calibration session (writes /truth) by inverse kinematics of a true arm."""
+    _state["quiet"] = quiet
     with _edge():
         from ccmma_cli.atomic import check_writable
         from ccmma_cli.session import write_session
@@ -118,7 +128,7 @@ def simulate(
                                           poses_per_hole=poses_per_hole, noise=noise, seed=seed,
                                           angle_unit=angle_unit)
         write_session(output, session, truth, force=force, angle_unit=angle_unit)
-        err.print(f"wrote {output}: {session.n_samples} samples, {len(places)} placement(s), "
+        _note(f"wrote {output}: {session.n_samples} samples, {len(places)} placement(s), "
                   f"{holes} holes, arm {model.name}, errors '{errors}'")
 
 
@@ -130,8 +140,10 @@ def inspect(
     arm: Annotated[str | None, typer.Option(help="Arm config for joint names (default: the "
                                                  "session's arm, if found).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
+    quiet: QUIET = False,
 ):
     """Summarise a session file: arm, samples per hole and placement, joint ranges, units."""
+    _state["quiet"] = quiet
     with _edge():
         from ccmma_cli.session import describe_session, read_session
         s = read_session(session)
@@ -230,7 +242,7 @@ def _render_calibration(doc: dict, yaml_path: Path, h5_path: Path) -> None:
         out.print(t)
     elif rej["enabled"]:
         out.print("outlier rejection: no sample excluded")
-    err.print(f"wrote {yaml_path} and {h5_path}")
+    _note(f"wrote {yaml_path} and {h5_path}")
 
 
 @app.command()
@@ -247,9 +259,10 @@ def calibrate(
     no_reject: Annotated[bool, typer.Option("--no-reject", help="Keep every sample (no outlier rejection).")] = False,
     force_arm: Annotated[bool, typer.Option("--force-arm", help="Accept an --arm whose name differs from the "
                                             "session's arm attribute.")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    quiet: QUIET = False,
 ):
     """Identify the arm's parameter errors from a session (GSAA, then Levenberg-Marquardt)."""
+    _state["quiet"] = quiet
     with _edge():
         from ccmma_cli.atomic import check_writable
         from ccmma_cli.calibration import calibrate as run
@@ -306,8 +319,10 @@ def verify(
     max_spat: Annotated[float | None, typer.Option(help="Limit on the largest per-hole 2·RMS, mm.")] = None,
     spec: Annotated[Path | None, typer.Option(help="Threshold file (ccmma-thresholds YAML).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
+    quiet: QUIET = False,
 ):
     """Apply a calibration to sessions: statistics, per-hole articulation, lengths; exit 1 if a limit fails."""
+    _state["quiet"] = quiet
     with _edge():
         from ccmma_cli import verify as v
         cal = v.load_calibration(calibration)
@@ -334,7 +349,7 @@ def verify(
                 err.print(f"FAIL {f['metric']} on {f['session']}: {f['value']:.6f} mm > limit {f['limit']:.6f} mm "
                           f"({f['limit_option']})")
             if limits.active() and not failures:
-                err.print(f"all limits hold: {', '.join(f'{k} {x:g} mm' for k, x in limits.active().items())}")
+                _note(f"all limits hold: {', '.join(f'{k} {x:g} mm' for k, x in limits.active().items())}")
     if failures:
         raise typer.Exit(1)
 
@@ -346,9 +361,10 @@ def regress(
     folder: Annotated[Path, typer.Argument(help="Folder of sessions with NAME.expected.yaml golden files.")],
     update: Annotated[bool, typer.Option(help="Rewrite (or create) the golden files from this run.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    quiet: QUIET = False,
 ):
     """Calibrate and verify every recorded session that has a golden file; exit 1 on any drift."""
+    _state["quiet"] = quiet
     with _edge():
         from ccmma_cli.regress import regress as run
         with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=err,
@@ -401,8 +417,10 @@ def import_csv(
     holes: Annotated[int | None, typer.Option(min=2, help="Holes on the board (default: max hole + 1, "
                                                           "at least 2).")] = None,
     force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
+    quiet: QUIET = False,
 ):
     """Convert a CSV angle log into a session file (ccmma-session v1)."""
+    _state["quiet"] = quiet
     with _edge():
         from ccmma_cli.atomic import check_writable
         from ccmma_cli.csvlog import read_csv_log, resolve_delimiter
@@ -413,7 +431,7 @@ def import_csv(
         s = read_csv_log(log, model, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
                          decimal=decimal, pitch_mm=pitch_mm, n_holes=holes)
         write_session(output, s, force=force, angle_unit=angle_unit)
-        err.print(f"wrote {output}: {s.n_samples} samples, {len(np.unique(s.placement))} placement(s), "
+        _note(f"wrote {output}: {s.n_samples} samples, {len(np.unique(s.placement))} placement(s), "
                   f"{s.n_holes} holes at {s.pitch_mm:g} mm, arm {model.name}, angles in {angle_unit}")
 
 
@@ -448,8 +466,10 @@ def measure(
     delimiter: Annotated[str | None, typer.Option(help="CSV logs: cell delimiter (default ',', or ';' with "
                                                        "--decimal ,; 'tab' for a tab).")] = None,
     decimal: Annotated[str, typer.Option(help="CSV logs: decimal mark, . or ,")] = ".",
+    quiet: QUIET = False,
 ):
     """Calibrated probe coordinates (mm, base frame) of every sample of a log, written as CSV."""
+    _state["quiet"] = quiet
     with _edge():
         from ccmma_cli import measure as m
         from ccmma_cli.atomic import check_writable
@@ -472,7 +492,7 @@ def measure(
         else:
             if env is not None:
                 _render_envelope(env)
-        err.print(f"wrote {output}: {points.shape[0]} points, arm {cal.arm.name}")
+        _note(f"wrote {output}: {points.shape[0]} points, arm {cal.arm.name}")
 
 
 # ------------------------------------------------------------------------------------ report
@@ -484,16 +504,19 @@ def report(
     sessions: Annotated[list[Path] | None, typer.Argument(help="More sessions to verify in the report.")] = None,
     force: Annotated[bool, typer.Option(help="Replace an existing report folder.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report's paths and tables as JSON.")] = False,
+    quiet: QUIET = False,
 ):
     """Figures (errors before/after, hole deviations, lengths, convergence, identified errors) and an HTML page."""
+    _state["quiet"] = quiet
     with _edge():
         from ccmma_cli.report import make_report
-        with err.status("drawing the report"):
+        status = err.status("drawing the report") if not quiet else contextlib.nullcontext()
+        with status:
             rep = make_report(calibration, output, force=force, sessions=sessions)
         if as_json:
             _print_json(rep)
         else:
-            err.print(f"wrote {rep['index']} and {len(rep['figures'])} figures")
+            _note(f"wrote {rep['index']} and {len(rep['figures'])} figures")
 
 
 # ------------------------------------------------------------------------------------ plan
@@ -513,9 +536,10 @@ def plan(
     config: Annotated[str | None, typer.Option(help="Optimizer config (identifiability tolerance).")] = None,
     seed: Annotated[int, typer.Option(help="Seed of the simulated plan.")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    quiet: QUIET = False,
 ):
     """Before measuring: which errors a planned session identifies, how well, and what would help."""
+    _state["quiet"] = quiet
     with _edge():
         from ccmma_cli.plan import PlanSpec, make_plan
         from ccmma_cli.settings import load_optimizer

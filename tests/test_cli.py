@@ -140,3 +140,29 @@ def test_same_seed_same_result_on_one_and_two_threads(tmp_path):
     one.pop("run")
     two.pop("run")
     assert one == two   # everything but the run record (time, command, threads, wall times)
+
+
+ALL_COMMANDS = ("simulate", "inspect", "calibrate", "verify", "regress", "import-csv", "measure", "report", "plan")
+
+
+def test_every_command_has_help_and_quiet():
+    for cmd in ALL_COMMANDS:
+        r = run(cmd, "--help")
+        assert r.exit_code == 0 and "--quiet" in r.output, cmd
+
+
+def test_quiet_no_color_and_data_on_stdout(tmp_path):
+    env = dict(os.environ, NO_COLOR="1", TERM="xterm-256color")
+    out = tmp_path / "s.h5"
+    p = subprocess.run([sys.executable, "-m", "ccmma_cli", "simulate", "-o", str(out), "--poses-per-hole", "4",
+                        "--holes", "3", "-q"], env=env, capture_output=True, text=True)
+    assert p.returncode == 0 and p.stdout == "" and p.stderr == ""
+    p = subprocess.run([sys.executable, "-m", "ccmma_cli", "simulate", "-o", str(out), "--poses-per-hole", "4",
+                        "--holes", "3", "--force"], env=env, capture_output=True, text=True)
+    assert p.stdout == "" and "wrote" in p.stderr            # messages on stderr, not stdout
+    p = subprocess.run([sys.executable, "-m", "ccmma_cli", "inspect", str(out), "--json"], env=env,
+                       capture_output=True, text=True)
+    assert json.loads(p.stdout)["n_samples"] == 12          # data on stdout, nothing else there
+    p = subprocess.run([sys.executable, "-m", "ccmma_cli", "inspect", str(out)], env=env, capture_output=True,
+                       text=True)
+    assert "\x1b[" not in p.stdout and "samples per hole" in p.stdout
