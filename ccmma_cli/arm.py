@@ -108,7 +108,10 @@ def _number(value, path, field) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(f"expected a number, found {value!r}", path=path, field=field,
                           fix="write a plain number (mm or rad)")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond float range
+        v = float("inf")
     if not np.isfinite(v):
         raise ConfigError(f"expected a finite number, found {value!r}", path=path, field=field)
     return v
@@ -245,6 +248,9 @@ def load_yaml(path: Path, error=ConfigError):
     except yaml.YAMLError as exc:
         raise error(f"not valid YAML ({str(exc).splitlines()[0]})", path=path,
                     fix="check the indentation and quoting near the line named") from exc
+    except RecursionError as exc:  # thousands of nested brackets
+        raise error("not a usable YAML document: it is nested too deeply", path=path,
+                    fix="a config is a flat mapping of a few levels; check the file") from exc
 
 
 def load_arm(name_or_path: str | os.PathLike) -> ArmModel:

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
 import tempfile
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -59,3 +61,55 @@ def atomic_output(path: str | os.PathLike, force: bool = False) -> Iterator[Path
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
+
+
+@contextlib.contextmanager
+def sigint_deferred() -> Iterator[None]:
+    """Hold Ctrl-C back for the few microseconds of a multi-file commit: a pending SIGINT is
+    delivered when the block ends, so it can stop the program before or after the commit but never
+    in the middle of it."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@contextlib.contextmanager
+def atomic_outputs(paths: list, force: bool = False) -> Iterator[list[Path]]:
+    """Several outputs that belong together: yield one temporary path per output; when the block
+    succeeds, fsync them all, then rename them into place in the order given, with Ctrl-C held
+    back. Put the file that readers treat as the record (the YAML) last: after a SIGKILL between
+    two renames (POSIX cannot rename two files as one step) the record is still the previous one,
+    or absent, never newer than the data beside it. On failure nothing is renamed."""
+    finals = [check_writable(p, force) for p in paths]
+    temps = []
+    try:
+        for final in finals:
+            fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=final.suffix, dir=final.parent or ".")
+            os.close(fd)
+            temps.append(Path(tmp))
+        yield temps
+        for tmp in temps:
+            with open(tmp, "rb+") as fh:
+                os.fsync(fh.fileno())
+        for final in finals:
+            if final.exists() and not force:
+                raise OutputError("the output appeared while it was being written", path=final,
+                                  fix="pass --force to overwrite it")
+        with sigint_deferred():
+            for tmp, final in zip(temps, finals, strict=True):
+                os.replace(tmp, final)
+        with contextlib.suppress(OSError):
+            dfd = os.open(finals[0].parent or ".", os.O_RDONLY)
+            try:
+                os.fsync(dfd)
+            finally:
+                os.close(dfd)
+    finally:
+        for tmp in temps:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()

@@ -24,8 +24,10 @@ app = typer.Typer(no_args_is_help=True, add_completion=False, rich_markup_mode=N
                   pretty_exceptions_show_locals=False,
                   help="Calibrate articulated-arm coordinate measuring machines (MDH, distance error "
                        "model, GSAA + Levenberg-Marquardt).")
-out = Console(highlight=False, soft_wrap=True)
-err = Console(stderr=True, highlight=False)
+# markup off: what ccmma prints quotes file names, arm names and CSV cells, whose brackets must not
+# be read as rich markup; the few places that format pass markup=True and escape what they quote
+out = Console(highlight=False, soft_wrap=True, markup=False)
+err = Console(stderr=True, highlight=False, markup=False)
 _state = {"debug": False, "quiet": False}
 QUIET = Annotated[bool, typer.Option("--quiet", "-q", help="No progress and no informational messages "
                                      "(warnings and errors still go to stderr).")]
@@ -52,7 +54,7 @@ def _edge():
     except KeyboardInterrupt:
         if _state["debug"]:
             raise
-        err.print("interrupted: nothing was written")
+        err.print("interrupted: no partial output is left (outputs are written whole or not at all)")
         raise typer.Exit(130) from None
 
 
@@ -157,7 +159,8 @@ def inspect(
         if as_json:
             _print_json(info)
             return
-        out.print(f"[bold]{session}[/]  arm [bold]{info['arm']}[/]  created {info.get('created') or '-'}")
+        out.print(f"[bold]{escape(str(session))}[/]  arm [bold]{escape(info['arm'])}[/]  created "
+                  f"{escape(info.get('created') or '-')}", markup=True)
         out.print(f"{info['n_samples']} samples, {info['n_joints']} joints, board {info['n_holes']} holes "
                   f"at {info['pitch_mm']:g} mm{' (certified positions)' if info['board_positions_certified'] else ''}; "
                   f"/truth {'present (simulated)' if info['has_truth'] else 'absent'}")
@@ -560,7 +563,7 @@ def plan(
 
 
 def _render_plan(rep: dict) -> None:
-    out.print(f"plan for [bold]{rep['arm']}[/]: {rep['samples']} samples, placements "
+    out.print(f"plan for {rep['arm']}: {rep['samples']} samples, placements "
               f"{' '.join(rep['plan']['placements'])}; rank {rep['rank']}, condition number "
               f"{rep['condition_number']:.3g}")
     t = Table(title="identified, with the predicted standard uncertainty at the planned noise")

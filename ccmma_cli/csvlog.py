@@ -23,7 +23,7 @@ import numpy as np
 
 from ccmma_cli.arm import ArmModel
 from ccmma_cli.errors import SessionError
-from ccmma_cli.session import ANGLE_UNITS, MIN_SAMPLES_PER_HOLE, Session
+from ccmma_cli.session import ANGLE_UNITS, MAX_HOLES, MAX_INDEX, MAX_PITCH_MM, MIN_SAMPLES_PER_HOLE, Session
 
 INDEX_COLUMNS = ("hole", "placement")
 OPTIONAL_COLUMNS = ("placement", "time")
@@ -194,6 +194,10 @@ def parse_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad
                     raise SessionError(f"{where}: expected a non-negative integer ({name} indices are 0-based), "
                                        f"found {cell!r}", path=source,
                                        fix=f"Write {name} indices as whole numbers 0, 1, 2, ...")
+                if int(cell) > MAX_INDEX:
+                    raise SessionError(f"{where}: expected an index <= {MAX_INDEX}, found {cell[:20]!r}"
+                                       f"{'...' if len(cell) > 20 else ''}", path=source,
+                                       fix=f"Write {name} indices as small whole numbers 0, 1, 2, ...")
                 values[r - 1, k] = int(cell)
                 continue
             if cell.lower() in _NONFINITE:
@@ -248,8 +252,9 @@ def read_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad"
     `hole` is None (for measuring, not for calibrating); the per-hole sample count is then not
     checked. arm_name is the arm's name, created is now, notes say where it came from."""
     source = str(path)
-    if not (isinstance(pitch_mm, int | float) and math.isfinite(pitch_mm) and pitch_mm > 0):
-        raise SessionError(f"expected a hole pitch > 0 mm, found {pitch_mm!r}", path=source, field="pitch_mm",
+    if not (isinstance(pitch_mm, int | float) and math.isfinite(pitch_mm) and 0 < pitch_mm <= MAX_PITCH_MM):
+        raise SessionError(f"expected a hole pitch > 0 and <= {MAX_PITCH_MM:g} mm, found {pitch_mm!r}", path=source,
+                           field="pitch_mm",
                            fix="Pass --pitch-mm with the board's nominal pitch (paper: 100)")
     log = parse_csv_log(path, arm, angle_unit=angle_unit, delimiter=delimiter, decimal=decimal,
                         require_hole=require_hole)
@@ -259,8 +264,8 @@ def read_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad"
         top = int(hole.max())
         if n_holes is None:
             n_holes = max(top + 1, 2)
-        if n_holes < 2:
-            raise SessionError(f"expected a board of at least 2 holes, found {n_holes}", path=source,
+        if not 2 <= n_holes <= MAX_HOLES:
+            raise SessionError(f"expected a board of 2 to {MAX_HOLES} holes, found {n_holes}", path=source,
                                field="n_holes", fix="Pass --holes with the number of holes on the board")
         if top >= n_holes:
             i = int(np.argmax(hole >= n_holes))
@@ -280,6 +285,9 @@ def read_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad"
                                f"found {int(counts[few[0]])} for placement {p} hole {h}{more}", path=source,
                                field="hole", fix=f"Probe each visited hole at least {MIN_SAMPLES_PER_HOLE} times "
                                "in different arm poses, or drop that hole")
+    if not 2 <= int(n_holes) <= MAX_HOLES:
+        raise SessionError(f"expected a board of 2 to {MAX_HOLES} holes, found {n_holes}", path=source,
+                           field="n_holes", fix="Pass --holes with the number of holes on the board")
     board = np.zeros((int(n_holes), 3), dtype=np.float64)
     board[:, 0] = np.arange(int(n_holes), dtype=np.float64) * float(pitch_mm)
     return Session(arm_name=arm.name, readings=log.readings, hole=hole, placement=placement,

@@ -85,14 +85,32 @@ def read_golden(path: Path) -> dict:
     values = doc.get("values")
     if not isinstance(values, dict) or not values:
         raise ConfigError("expected a mapping of name: {value, rtol, atol}", path=path, field="values")
+    def finite_number(v) -> bool:
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            return False
+        try:
+            return bool(np.isfinite(float(v)))
+        except OverflowError:
+            return False
+
     for name, spec in values.items():
-        if not isinstance(spec, dict) or set(spec) != {"value", "rtol", "atol"} or not all(
-                isinstance(spec[k], int | float) and not isinstance(spec[k], bool) for k in spec):
-            raise ConfigError("expected {value: number, rtol: number, atol: number}", path=path,
+        if not isinstance(name, str) or not isinstance(spec, dict) or set(spec) != {"value", "rtol", "atol"} or not all(
+                finite_number(spec[k]) for k in spec) or spec["rtol"] < 0 or spec["atol"] < 0:
+            raise ConfigError("expected {value: finite number, rtol: number >= 0, atol: number >= 0}", path=path,
                               field=f"values.{name}")
+    identified = doc.get("identified")
+    if identified is not None and (not isinstance(identified, list) or not all(isinstance(n, str) for n in identified)):
+        raise ConfigError("expected a list of parameter names", path=path, field="identified")
     recipe = doc.get("calibrate") or {}
     if not isinstance(recipe, dict) or set(recipe) - {"seed", "config", "arm"}:
         raise ConfigError("expected a mapping with seed, config, arm", path=path, field="calibrate")
+    seed = recipe.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+        raise ConfigError(f"expected a whole number >= 0, found {seed!r}"[:80], path=path, field="calibrate.seed")
+    for key in ("config", "arm"):
+        if recipe.get(key) is not None and not isinstance(recipe.get(key), str):
+            raise ConfigError("expected a config name or path (a string) or null", path=path,
+                              field=f"calibrate.{key}")
     return doc
 
 
@@ -127,7 +145,8 @@ def regress(folder: str | os.PathLike, update: bool = False, progress=None) -> l
     if not folder.is_dir():
         raise ConfigError("not a folder", path=folder, fix="give the folder that holds the sessions")
     rows = []
-    sessions = sorted(folder.glob("*.h5"))
+    # a writer killed mid-write leaves a .ccmma-tmp-* file: never a session, nor any hidden file
+    sessions = sorted(p for p in folder.glob("*.h5") if not p.name.startswith("."))
     for i, path in enumerate(sessions):
         gpath = golden_path(path)
         if progress is not None:

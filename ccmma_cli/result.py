@@ -23,7 +23,7 @@ import yaml
 
 from ccmma_cli import __version__
 from ccmma_cli.arm import FIELDS, errors_to_list
-from ccmma_cli.atomic import atomic_output, check_writable
+from ccmma_cli.atomic import atomic_outputs, check_writable
 from ccmma_cli.calibration import Calibration
 from ccmma_cli.errors import CalibrationError
 from ccmma_cli.session import Session
@@ -178,14 +178,16 @@ def _write_h5(path: Path, doc_yaml: str, cal: Calibration) -> None:
 def write_calibration(name: str | os.PathLike, cal: Calibration, session: Session, session_sha256: str,
                       force: bool = False, command: list[str] | None = None) -> tuple[Path, Path, dict]:
     """Write NAME.yaml and NAME.h5. Both are written to temporary files first and renamed only
-    when both are complete, so a failure leaves the previous outputs (or none)."""
+    when both are complete (NAME.h5 first, the NAME.yaml record last, Ctrl-C held back between),
+    so a failure or an interrupt leaves the previous outputs or none."""
     yaml_path, h5_path = output_paths(name)
     check_writable(yaml_path, force)
     check_writable(h5_path, force)
     doc = build_document(cal, session, session_sha256)
     doc["run"] = run_record(cal, command)
     text = yaml.safe_dump(doc, sort_keys=False, allow_unicode=True, width=100)
-    with atomic_output(h5_path, force) as tmp_h5, atomic_output(yaml_path, force) as tmp_yaml:
+    # NAME.h5 first, NAME.yaml (the record) last: see atomic_outputs
+    with atomic_outputs([h5_path, yaml_path], force) as (tmp_h5, tmp_yaml):
         _write_h5(tmp_h5, text, cal)
         tmp_yaml.write_text(text, encoding="utf-8")
     return yaml_path, h5_path, doc

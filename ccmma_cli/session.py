@@ -19,6 +19,12 @@ import numpy as np
 from ccmma_cli.atomic import atomic_output
 from ccmma_cli.errors import SessionError
 
+# Plausibility limits: far beyond any calibration board, small enough that nothing overflows
+# (a board of 10**12 holes would be allocated; a pitch of 1e308 mm makes k * pitch infinite).
+MAX_HOLES = 100_000
+MAX_PITCH_MM = 1e5
+MAX_INDEX = 2**31 - 1   # hole and placement are int32 in the format
+
 SESSION_FORMAT = "ccmma-session"
 SESSION_FORMAT_VERSION = 1
 
@@ -86,6 +92,10 @@ def _to_str(value) -> str | None:
         except UnicodeDecodeError:
             return None
     if isinstance(value, str):
+        try:  # h5py hands undecodable bytes over as surrogate escapes: refuse them, not print them
+            value.encode("utf-8")
+        except UnicodeEncodeError:
+            return None
         return str(value)
     return None
 
@@ -315,9 +325,11 @@ def read_session(path: str | os.PathLike) -> Session:
     try:
         with f:
             return _read_open_session(f, source)
-    except OSError as exc:          # a readable header but truncated / corrupt data
-        raise SessionError(f"expected a readable HDF5 file, but reading it failed ({exc}); it is "
-                           "truncated or corrupt", path=source, fix=_FIX_CORRUPT) from exc
+    except (OSError, RuntimeError, KeyError, ValueError, TypeError, UnicodeError, OverflowError,
+            MemoryError) as exc:
+        # a readable header but truncated or corrupt data: h5py reports damage as any of these
+        raise SessionError(f"expected a readable HDF5 file, but reading it failed ({exc.__class__.__name__}: "
+                           f"{exc}); it is truncated or corrupt", path=source, fix=_FIX_CORRUPT) from exc
 
 
 def _read_open_session(f: h5py.File, path: str) -> Session:
@@ -387,16 +399,17 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
                            field="/board attr pitch_mm", fix="Set /board attribute pitch_mm (paper: 100.0)")
     raw = board.attrs["pitch_mm"]
     pitch_mm = _to_float(raw)
-    if pitch_mm is None or not math.isfinite(pitch_mm) or pitch_mm <= 0:
-        raise SessionError(f"expected a finite number > 0 (mm), found {_found(raw)}", path=path,
+    if pitch_mm is None or not math.isfinite(pitch_mm) or not 0 < pitch_mm <= MAX_PITCH_MM:
+        raise SessionError(f"expected a finite number > 0 and <= {MAX_PITCH_MM:g} (mm), found {_found(raw)}",
+                           path=path,
                            field="/board attr pitch_mm", fix="Set /board attribute pitch_mm (paper: 100.0)")
     if "n_holes" not in board.attrs:
         raise SessionError("expected the number of holes (an integer >= 2), found nothing", path=path,
                            field="/board attr n_holes", fix="Set /board attribute n_holes (paper: 10)")
     raw = board.attrs["n_holes"]
     n_holes = _to_int(raw)
-    if n_holes is None or n_holes < 2:
-        raise SessionError(f"expected an integer >= 2, found {_found(raw)}", path=path,
+    if n_holes is None or not 2 <= n_holes <= MAX_HOLES:
+        raise SessionError(f"expected an integer >= 2 and <= {MAX_HOLES}, found {_found(raw)}", path=path,
                            field="/board attr n_holes", fix="Set /board attribute n_holes (paper: 10)")
     positions_ds = None
     if "positions_mm" in board:
@@ -425,7 +438,7 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
         readings[:, deg] = np.deg2rad(readings[:, deg])
 
     raw_hole = np.asarray(hole_ds[()])
-    bad = (raw_hole < 0) | (raw_hole >= n_holes)
+    bad = (raw_hole < 0) | (raw_hole >= n_holes)   # compared before any cast: a uint64 cannot wrap
     if bad.any():
         i = int(np.argmax(bad))
         raise SessionError(f"expected hole indices 0..{n_holes - 1} (the board has n_holes = {n_holes}), "
@@ -436,11 +449,11 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
 
     if placement_ds is not None:
         raw_placement = np.asarray(placement_ds[()])
-        bad = raw_placement < 0
+        bad = (raw_placement < 0) | (raw_placement > MAX_INDEX)   # before the cast: a uint64 would wrap
         if bad.any():
             i = int(np.argmax(bad))
-            raise SessionError(f"expected placement indices >= 0, found {int(raw_placement[i])} at "
-                               f"sample {i}", path=path, field="/placement",
+            raise SessionError(f"expected placement indices from 0 to {MAX_INDEX}, found {int(raw_placement[i])} "
+                               f"at sample {i}", path=path, field="/placement",
                                fix="Number board placements 0, 1, 2, ...")
         placement = raw_placement.astype(np.int64)
     else:

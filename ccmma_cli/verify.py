@@ -54,9 +54,14 @@ def load_thresholds(path: str | os.PathLike) -> Thresholds:
             continue
         if key not in names:
             raise ConfigError(f"unknown key; allowed: {sorted(names)}", path=path, field=key)
-        if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
-            raise ConfigError(f"expected a limit in mm > 0, found {value!r}", path=path, field=key)
-        values[key] = float(value)
+        try:
+            limit = float(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
+        except OverflowError:  # an integer beyond float range
+            limit = None
+        if limit is None or not np.isfinite(limit) or not limit > 0:
+            shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
+            raise ConfigError(f"expected a finite limit in mm > 0, found {shown}", path=path, field=key)
+        values[key] = limit
     return Thresholds(**values)
 
 
