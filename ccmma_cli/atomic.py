@@ -32,6 +32,17 @@ def check_writable(path: str | os.PathLike, force: bool) -> Path:
     return path
 
 
+def _new_temp(final: Path) -> Path:
+    """A temporary file beside `final`, with the permissions a plain open() would give it
+    (mkstemp makes it 0600; an output should follow the user's umask like any other file)."""
+    fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=final.suffix, dir=final.parent or ".")
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    return Path(tmp)
+
+
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike, force: bool = False) -> Iterator[Path]:
     """Yield a temporary path in the target folder; on success it replaces `path` atomically.
@@ -40,9 +51,7 @@ def atomic_output(path: str | os.PathLike, force: bool = False) -> Iterator[Path
     it was. Temporary names start with TEMP_PREFIX so that a leftover from a killed process is
     recognisable and never mistaken for an output."""
     path = check_writable(path, force)
-    fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=path.suffix, dir=path.parent or ".")
-    os.close(fd)
-    tmp_path = Path(tmp)
+    tmp_path = _new_temp(path)
     try:
         yield tmp_path
         with open(tmp_path, "rb+") as fh:
@@ -89,9 +98,7 @@ def atomic_outputs(paths: list, force: bool = False) -> Iterator[list[Path]]:
     temps = []
     try:
         for final in finals:
-            fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=final.suffix, dir=final.parent or ".")
-            os.close(fd)
-            temps.append(Path(tmp))
+            temps.append(_new_temp(final))
         yield temps
         for tmp in temps:
             with open(tmp, "rb+") as fh:

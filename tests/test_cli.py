@@ -166,3 +166,14 @@ def test_quiet_no_color_and_data_on_stdout(tmp_path):
     p = subprocess.run([sys.executable, "-m", "ccmma_cli", "inspect", str(out)], env=env, capture_output=True,
                        text=True)
     assert "\x1b[" not in p.stdout and "samples per hole" in p.stdout
+
+
+def test_outputs_follow_the_umask_not_0600(tmp_path):
+    old = os.umask(0o022)
+    try:
+        assert run("simulate", "-o", tmp_path / "s.h5", "--poses-per-hole", 3, "--holes", 3, "-q").exit_code == 0
+        assert run("calibrate", tmp_path / "s.h5", "-o", tmp_path / "c", "-q").exit_code == 0
+    finally:
+        os.umask(old)
+    for name in ("s.h5", "c.yaml", "c.h5"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o644, name
