@@ -23,7 +23,14 @@ import numpy as np
 
 from ccmma_cli.arm import ArmModel
 from ccmma_cli.errors import SessionError
-from ccmma_cli.session import ANGLE_UNITS, MAX_HOLES, MAX_INDEX, MAX_PITCH_MM, MIN_SAMPLES_PER_HOLE, Session
+from ccmma_cli.session import (
+    ANGLE_UNITS,
+    MAX_HOLES,
+    MAX_INDEX,
+    MAX_PITCH_MM,
+    Session,
+    check_samples_per_hole,
+)
 
 INDEX_COLUMNS = ("hole", "placement")
 OPTIONAL_COLUMNS = ("placement", "time")
@@ -276,15 +283,7 @@ def read_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad"
         n_holes = 2
     placement = log.placement if log.placement is not None else np.zeros(n, dtype=np.int64)
     if require_hole:
-        pairs, counts = np.unique(np.stack([placement, hole], axis=1), axis=0, return_counts=True)
-        few = np.flatnonzero(counts < MIN_SAMPLES_PER_HOLE)
-        if few.size:
-            p, h = (int(v) for v in pairs[few[0]])
-            more = f" ({few.size - 1} more hole(s) too)" if few.size > 1 else ""
-            raise SessionError(f"expected at least {MIN_SAMPLES_PER_HOLE} samples per hole in each placement, "
-                               f"found {int(counts[few[0]])} for placement {p} hole {h}{more}", path=source,
-                               field="hole", fix=f"Probe each visited hole at least {MIN_SAMPLES_PER_HOLE} times "
-                               "in different arm poses, or drop that hole")
+        check_samples_per_hole(placement, hole, source, "hole")
     if not 2 <= int(n_holes) <= MAX_HOLES:
         raise SessionError(f"expected a board of 2 to {MAX_HOLES} holes, found {n_holes}", path=source,
                            field="n_holes", fix="Pass --holes with the number of holes on the board")

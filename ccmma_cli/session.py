@@ -314,6 +314,19 @@ def _check_finite(values: np.ndarray, path: str, field_name: str, what: str,
                            fix=fix)
 
 
+def check_samples_per_hole(placement: np.ndarray, hole: np.ndarray, path: str, field_name: str) -> None:
+    """Refuse a hole (of a placement) with fewer than MIN_SAMPLES_PER_HOLE samples."""
+    pairs, counts = np.unique(np.stack([placement, hole], axis=1), axis=0, return_counts=True)
+    few = np.flatnonzero(counts < MIN_SAMPLES_PER_HOLE)
+    if few.size:
+        p, h = (int(v) for v in pairs[few[0]])
+        more = f" ({few.size - 1} more hole(s) too)" if few.size > 1 else ""
+        raise SessionError(f"expected at least {MIN_SAMPLES_PER_HOLE} samples per hole in each placement, "
+                           f"found {int(counts[few[0]])} for placement {p} hole {h}{more}", path=path,
+                           field=field_name, fix="Too few samples per hole: probe each visited hole at least "
+                           f"{MIN_SAMPLES_PER_HOLE} times in different arm poses, or drop that hole")
+
+
 def read_session(path: str | os.PathLike) -> Session:
     """Read and validate a `ccmma-session` v1 HDF5 file; angles come back in rad.
 
@@ -475,15 +488,7 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
         board_positions[:, 0] = np.arange(n_holes, dtype=np.float64) * pitch_mm
         certified = False
 
-    pairs, counts = np.unique(np.stack([placement, hole], axis=1), axis=0, return_counts=True)
-    few = np.flatnonzero(counts < MIN_SAMPLES_PER_HOLE)
-    if few.size:
-        p, h = (int(v) for v in pairs[few[0]])
-        more = f" ({few.size - 1} more hole(s) too)" if few.size > 1 else ""
-        raise SessionError(f"expected at least {MIN_SAMPLES_PER_HOLE} samples per hole in each placement, "
-                           f"found {int(counts[few[0]])} for placement {p} hole {h}{more}", path=path,
-                           field="/hole", fix="Too few samples per hole: probe each visited hole at least "
-                           f"{MIN_SAMPLES_PER_HOLE} times in different arm poses, or drop that hole")
+    check_samples_per_hole(placement, hole, path, "/hole")
 
     has_truth = f"/{TRUTH_GROUP}" in f      # a link already checked to be an ordinary hard link
 

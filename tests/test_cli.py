@@ -11,26 +11,12 @@ from pathlib import Path
 import h5py
 import pytest
 import yaml
-from typer.testing import CliRunner
+from cliutil import assert_refused, run, runner  # noqa: F401
 
 from ccmma_cli import __version__
-from ccmma_cli.cli import app
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_sessions"
 PAPER = SAMPLES / "paper-table2.h5"
-runner = CliRunner()
-
-
-def run(*args):
-    return runner.invoke(app, [str(a) for a in args])
-
-
-def assert_refused(result, *fragments):
-    assert result.exit_code == 2, result.output
-    text = " ".join(result.output.split())
-    for frag in fragments:
-        assert frag in text, (frag, text)
-    assert "Traceback" not in result.output
 
 
 def test_version_and_help():

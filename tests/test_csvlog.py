@@ -7,34 +7,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from cliutil import assert_refused, run, runner  # noqa: F401
 
 from ccmma_cli.arm import load_arm
-from ccmma_cli.cli import app
 from ccmma_cli.csvlog import parse_csv_log, read_csv_log, write_csv_log
 from ccmma_cli.errors import SessionError
 from ccmma_cli.session import read_session
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_sessions"
 PAPER = SAMPLES / "paper-table2.h5"
-runner = CliRunner()
 ARM = load_arm("ccmma-4dof")
 
 HEADER = "hole,placement,z1,q2,q3,q4"
 GOOD_ROWS = ["0,0,1.5,10.0,20.0,30.0", "0,0,1.6,11.0,21.0,31.0", "0,0,1.7,12.0,22.0,32.0",
              "1,0,2.5,40.0,50.0,60.0", "1,0,2.6,41.0,51.0,61.0", "1,0,2.7,42.0,52.0,62.0"]
-
-
-def run(*args):
-    return runner.invoke(app, [str(a) for a in args])
-
-
-def assert_refused(result, *fragments):
-    assert result.exit_code == 2, result.output
-    text = " ".join(result.output.split())
-    for frag in fragments:
-        assert frag in text, (frag, text)
-    assert "Traceback" not in result.output
 
 
 def write(path: Path, *lines: str) -> Path:

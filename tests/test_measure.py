@@ -9,12 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from cliutil import assert_refused, run, runner  # noqa: F401
 from scipy.spatial import ConvexHull
-from typer.testing import CliRunner
 
 from ccmma_cli import reference
 from ccmma_cli.arm import load_arm
-from ccmma_cli.cli import app
 from ccmma_cli.measure import envelope, measure_points
 from ccmma_cli.session import read_session
 from ccmma_cli.verify import load_calibration
@@ -23,19 +22,6 @@ SAMPLES = Path(__file__).resolve().parent.parent / "sample_sessions"
 PAPER = SAMPLES / "paper-table2.h5"
 COMPACT = SAMPLES / "compact-two-placements.h5"
 FIELDS = ("l", "d", "alpha", "beta", "theta")
-runner = CliRunner()
-
-
-def run(*args):
-    return runner.invoke(app, [str(a) for a in args])
-
-
-def assert_refused(result, *fragments):
-    assert result.exit_code == 2, result.output
-    text = " ".join(result.output.split())
-    for frag in fragments:
-        assert frag in text, (frag, text)
-    assert "Traceback" not in result.output
 
 
 def read_points(path: Path) -> tuple[list[str], dict[str, np.ndarray]]:
