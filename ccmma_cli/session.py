@@ -579,6 +579,12 @@ def _truth_attr(key: str, value, path: str):
                        fix="Convert the value to one of those types (e.g. json.dumps a mapping)")
 
 
+def _str_attr(obj, key: str, text: str) -> None:
+    """A fixed-length UTF-8 string attribute (read back as bytes, decoded at the boundary)."""
+    raw = text.encode("utf-8")
+    obj.attrs.create(key, np.array(raw, dtype=h5py.string_dtype("utf-8", max(len(raw), 1))))
+
+
 def write_session(path: str | os.PathLike, session: Session, truth: Truth | None = None,
                   force: bool = False, angle_unit: str = "rad") -> Path:
     """Write `session` (canonical mm / rad) as a `ccmma-session` v1 file, atomically.
@@ -639,17 +645,21 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
                 truth_attrs[str(key)] = converted
 
     with atomic_output(path, force) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = SESSION_FORMAT
+        # libver v110: checksummed object headers, so that most corruption is reported by HDF5 as
+        # an error instead of being read as garbage; fixed-length string attributes: no global
+        # heap, whose corruption made libhdf5 itself crash or hang (fuzzing, tests/test_fuzz.py)
+        with h5py.File(tmp, "w", libver=("v110", "latest")) as f:
+            _str_attr(f, "format", SESSION_FORMAT)
             f.attrs["format_version"] = np.int64(SESSION_FORMAT_VERSION)
-            f.attrs["arm"] = str(session.arm_name)
-            f.attrs["created"] = str(session.created) if session.created else _now_iso()
+            _str_attr(f, "arm", str(session.arm_name))
+            _str_attr(f, "created", str(session.created) if session.created else _now_iso())
             for key in META_KEYS:
                 value = (session.meta or {}).get(key)
                 if value is not None:
-                    f.attrs[key] = str(value)
+                    _str_attr(f, key, str(value))
             ds = f.create_dataset("readings", data=out, dtype=np.float64)
-            ds.attrs.create("units", np.array(out_units, dtype=h5py.string_dtype()))
+            width = max(len(u) for u in out_units)
+            ds.attrs.create("units", np.array([u.encode() for u in out_units], dtype=f"S{width}"))
             f.create_dataset("hole", data=hole, dtype=np.int32)
             f.create_dataset("placement", data=placement, dtype=np.int32)
             if time_s is not None:

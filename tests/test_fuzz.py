@@ -14,10 +14,10 @@ Corrupt HDF5 bytes are read in a worker process because HDF5 itself can crash on
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import copy
 import faulthandler
-import hashlib
 import json
 import math
 import os
@@ -1014,32 +1014,31 @@ def test_bug_undecodable_arm_name_through_inspect(tmp_path):
     _invoke_ok(["inspect", path])
 
 
-# The flips below were found by a sweep of every single-byte flip (x ^ 0x01 and x ^ 0xFF) of this
-# file: of 20,848 flipped files 17,683 read as valid sessions, 1,405 were refused with a
-# SessionError, ~1,700 raised RuntimeError / KeyError / ValueError / TypeError / UnicodeDecodeError,
-# 27 hung and 6 segfaulted. The offsets depend on the file's layout: if write_session's output
-# changes, the reproducers skip (re-derive the offsets by flipping every byte of the new file).
-FLIP_BASE_SHA256 = "6f7c402b2726052f"
+# Byte flips. A sweep of every single-byte flip (x ^ 0x01 and x ^ 0xFF) of the file write_session
+# made before commit "session files: checksummed headers, fixed-length strings" gave, of 20,848
+# flipped files, 17,683 valid sessions, 1,405 SessionErrors, ~1,700 other exceptions (RuntimeError,
+# KeyError, ValueError, TypeError, UnicodeDecodeError; now all SessionError), 27 hangs and 6
+# segfaults inside libhdf5 (variable-length strings in the global heap). Since then write_session
+# uses libver v110 (checksummed object headers) and fixed-length string attributes: a sweep of all
+# 22,528 flips of the new layout gave 18,482 valid sessions, 4,046 SessionErrors, nothing else.
+# This test repeats a sample of that sweep. (Files written by other tools can still crash libhdf5.)
+FLIP_STRIDE = 29
 
 
-def _flipped(tmp_path: Path, offset: int, xor: int) -> Path:
+def test_flipped_bytes_of_a_session_never_crash_hang_or_escape(tmp_path, worker):
     base = write_session(tmp_path / "base.h5", _small_session(True), angle_unit="deg")
-    data = bytearray(base.read_bytes())
-    if not hashlib.sha256(data).hexdigest().startswith(FLIP_BASE_SHA256):
-        pytest.skip("write_session's file layout changed: the recorded byte offsets no longer apply")
-    data[offset] ^= xor
-    path = tmp_path / f"flip-{offset}-{xor}.h5"
-    path.write_bytes(bytes(data))
-    return path
-
-
-@pytest.mark.xfail(strict=True, reason="bug B8: HDF5 (h5py 3.16 / libhdf5 2.0.0) segfaults or loops forever "
-                                       "reading a string attribute of a session with one flipped byte in its "
-                                       "global heap; read_session cannot catch either (SIGSEGV / hang)")
-@pytest.mark.parametrize("offset,xor", [(1881, 0xFF), (2073, 0x01)], ids=["segfault", "hang"])
-def test_bug_one_flipped_byte_crashes_or_hangs_the_reader(tmp_path, worker, offset, xor):
-    res = worker.read(_flipped(tmp_path, offset, xor))
-    assert res["kind"] in ("ok", "refused"), res["kind"]
+    data = base.read_bytes()
+    outcomes = collections.Counter()
+    for offset in range(0, len(data), FLIP_STRIDE):
+        for xor in (0x01, 0xFF):
+            flipped = bytearray(data)
+            flipped[offset] ^= xor
+            path = tmp_path / "flip.h5"
+            path.write_bytes(bytes(flipped))
+            res = worker.read(path)
+            outcomes[res["kind"]] += 1
+            assert res["kind"] in ("ok", "refused"), (offset, xor, res)
+    assert outcomes["refused"] > 0 and sum(outcomes.values()) >= 2 * (len(data) // FLIP_STRIDE)
 
 
 # regression test for bug B9: 'ccmma inspect' prints the session path and its arm name with rich markup on: an
@@ -1055,16 +1054,6 @@ def test_bug_markup_in_inspect_header(tmp_path, what):
     else:
         r = invoke(["inspect", path])
         assert r.exit_code == 0 and "[bold]s.h5" in r.output, r.output[:200]
-
-
-# regression test for bug B10: a corrupt session makes h5py raise RuntimeError, KeyError, ValueError,
-#   TypeError or UnicodeDecodeError (not OSError); read_session lets them through instead of a SessionError
-#   (found by this suite; fixed)
-@pytest.mark.parametrize("offset,xor", [(832, 0x01), (1288, 0x01), (1346, 0x01), (850, 0xFF), (722, 0xFF)],
-                         ids=["RuntimeError", "KeyError", "ValueError", "TypeError", "UnicodeDecodeError"])
-def test_bug_corrupt_session_raises_non_session_errors(tmp_path, worker, offset, xor):
-    res = worker.read(_flipped(tmp_path, offset, xor))
-    assert res["kind"] in ("ok", "refused"), (res["kind"], res.get("type"), res.get("message"))
 
 
 @needs_csv

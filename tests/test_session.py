@@ -130,6 +130,7 @@ def test_uncertified_board_and_defaults(tmp_path):
     with h5py.File(out, "r") as f:
         assert "positions_mm" not in f["board"] and "time" not in f
         created = f.attrs["created"]
+        created = created.decode() if isinstance(created, bytes) else created   # fixed-length: bytes
     r = read_session(out)
     assert not r.board_positions_certified and r.time_s is None and r.meta == {}
     expected = np.zeros((N_HOLES, 3))
