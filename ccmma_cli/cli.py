@@ -328,7 +328,10 @@ def verify(
     _state["quiet"] = quiet
     with _edge():
         from ccmma_cli import verify as v
+        from ccmma_cli.result import pair_mismatch
         cal = v.load_calibration(calibration)
+        if (mismatch := pair_mismatch(calibration)) is not None:
+            err.print(f"warning: {mismatch}")
         limits = (v.load_thresholds(spec) if spec else v.Thresholds()).merged(v.Thresholds(
             max_position_mean, max_position_max, max_length_max, max_spat))
         loaded = []

@@ -228,3 +228,23 @@ def read_document(path: str | os.PathLike) -> dict:
                                path=path, field="format_version")
     return doc
 
+
+
+def pair_mismatch(path: str | os.PathLike) -> str | None:
+    """For NAME.yaml or NAME.h5: a warning when the other file of the pair exists but holds
+    another calibration (a write interrupted between its two renames, or a file copied alone);
+    None when they agree or the other file is absent."""
+    yaml_path, h5_path = output_paths(Path(path).with_suffix(""))
+    if not (yaml_path.is_file() and h5_path.is_file()):
+        return None
+    try:
+        with h5py.File(h5_path, "r") as f:
+            embedded = f.attrs.get("document_yaml")
+        embedded = embedded.decode("utf-8") if isinstance(embedded, bytes) else embedded
+        same = embedded == yaml_path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        same = False
+    if same:
+        return None
+    return (f"{yaml_path.name} and {h5_path.name} hold different calibrations (an interrupted write, or one "
+            f"file replaced alone); {Path(path).name} is used: run calibrate again to make them agree")

@@ -176,3 +176,15 @@ def test_regress_without_golden_files_is_an_error(tmp_path):
     shutil.copy(PAPER, tmp_path / "s.h5")
     r = run("regress", tmp_path, "-q")
     assert r.exit_code == 2 and "golden" in r.output
+
+
+def test_verify_warns_when_the_yaml_and_h5_of_a_pair_disagree(tmp_path):
+    r = run("calibrate", PAPER, "-o", tmp_path / "a", "-q", "--seed", "1")
+    assert r.exit_code == 0
+    r = run("verify", tmp_path / "a.yaml")
+    assert r.exit_code == 0 and "different calibrations" not in r.output
+    # what a SIGKILL between the two renames of a second calibration would leave: a new .h5
+    assert run("calibrate", PAPER, "-o", tmp_path / "b", "-q", "--seed", "2", "--no-polish").exit_code == 0
+    shutil.copy(tmp_path / "b.h5", tmp_path / "a.h5")
+    r = run("verify", tmp_path / "a.yaml")
+    assert r.exit_code == 0 and "hold different calibrations" in " ".join(r.output.split())
