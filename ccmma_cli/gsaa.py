@@ -43,9 +43,9 @@ class GsaaSettings:
     cooling: float = 0.95
     initial_temperature: float = 0.5
     crossover_floor: float = 0.5
-    mutation_floor: float = 0.2
+    mutation_floor: float = 0.25
     blend_alpha: float = 0.3
-    mutation_scale: float = 0.5
+    mutation_scale: float = 0.6
     mutation_floor_scale: float = 1e-6
     tournament_size: int = 3
     stop_rtol: float = 1e-4

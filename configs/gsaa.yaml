@@ -14,9 +14,9 @@ gsaa:
   cooling: 0.95           # t_{k+1} = cooling * t_k
   initial_temperature: 0.5   # on the log-objective scale (a child 0.5 log-units worse: p = 1/e)
   crossover_floor: 0.5    # Eq. 5 floors: see docs/DESIGN.md for why the paper's form stalls
-  mutation_floor: 0.2
+  mutation_floor: 0.25
   blend_alpha: 0.3
-  mutation_scale: 0.5     # Gaussian step with the population's covariance, times this
+  mutation_scale: 0.6     # Gaussian step with the population's covariance, times this
   mutation_floor_scale: 1.0e-6
   tournament_size: 3      # mates are the best of 3 drawn at random
   elite_gap: 0.5          # copy the best over the worst while the worst is > 0.5 log-units behind
