@@ -78,9 +78,20 @@ def _arm(name_or_path: str):
     return load_arm(name_or_path)
 
 
+def _json_safe(obj):
+    """NaN / inf (an undefined statistic, e.g. no hole pairs) as null: strict JSON has no NaN."""
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
+
+
 def _print_json(obj) -> None:
     from ccmma_cli.result import plain
-    sys.stdout.write(json.dumps(plain(obj), indent=2, allow_nan=True) + "\n")
+    sys.stdout.write(json.dumps(_json_safe(plain(obj)), indent=2, allow_nan=False) + "\n")
 
 
 def _fmt(v: float, digits: int = 4) -> str:

@@ -163,3 +163,23 @@ def test_outputs_follow_the_umask_not_0600(tmp_path):
         os.umask(old)
     for name in ("s.h5", "c.yaml", "c.h5"):
         assert (tmp_path / name).stat().st_mode & 0o777 == 0o644, name
+
+
+def test_json_is_strict_when_a_statistic_is_undefined(tmp_path):
+    """One hole per placement: no length pairs, so the length statistics are undefined; --json
+    gives null for them, never NaN (which strict JSON parsers reject)."""
+    path = tmp_path / "s.h5"
+    assert run("simulate", "-o", path, "--holes", 2, "--poses-per-hole", 10, "-q").exit_code == 0
+    with h5py.File(path, "r+") as f:
+        keep = f["hole"][()] == 0
+        for name in ("readings", "hole", "placement", "time"):
+            data, attrs = f[name][()][keep], dict(f[name].attrs)
+            del f[name]
+            f[name] = data
+            for k, v in attrs.items():
+                f[name].attrs[k] = v
+    r = run("calibrate", path, "-o", tmp_path / "c", "-q", "--json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"non-standard JSON constant {c}"))
+    assert doc["stats"]["after"]["length"] == {"max": None, "mean": None, "std": None, "count": 0}
+    assert "only one hole" in " ".join(r.output.split())
