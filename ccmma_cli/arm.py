@@ -104,16 +104,31 @@ class ArmModel:
         return out
 
 
-def _number(value, path, field) -> float:
+def finite_float(value) -> float | None:
+    """A YAML scalar as a finite float; None for a bool, a non-number, NaN/inf, or an integer
+    beyond float range (YAML reads 1 followed by 400 zeros as an int)."""
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"expected a number, found {value!r}", path=path, field=field,
-                          fix="write a plain number (mm or rad)")
+        return None
     try:
         v = float(value)
-    except OverflowError:  # an integer beyond float range
-        v = float("inf")
-    if not np.isfinite(v):
-        raise ConfigError(f"expected a finite number, found {value!r}", path=path, field=field)
+    except OverflowError:
+        return None
+    return v if np.isfinite(v) else None
+
+
+def short_repr(value, width: int = 40) -> str:
+    """repr cut to `width` characters, for quoting a bad value in a message."""
+    text = repr(value)
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def _number(value, path, field) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"expected a number, found {short_repr(value)}", path=path, field=field,
+                          fix="write a plain number (mm or rad)")
+    v = finite_float(value)
+    if v is None:
+        raise ConfigError(f"expected a finite number, found {short_repr(value)}", path=path, field=field)
     return v
 
 

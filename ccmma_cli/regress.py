@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ccmma_cli.arm import FIELDS, load_arm, load_yaml
+from ccmma_cli.arm import FIELDS, finite_float, load_arm, load_yaml
 from ccmma_cli.atomic import atomic_output
 from ccmma_cli.calibration import calibrate
 from ccmma_cli.errors import ConfigError
@@ -85,17 +85,9 @@ def read_golden(path: Path) -> dict:
     values = doc.get("values")
     if not isinstance(values, dict) or not values:
         raise ConfigError("expected a mapping of name: {value, rtol, atol}", path=path, field="values")
-    def finite_number(v) -> bool:
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            return False
-        try:
-            return bool(np.isfinite(float(v)))
-        except OverflowError:
-            return False
-
     for name, spec in values.items():
         if not isinstance(name, str) or not isinstance(spec, dict) or set(spec) != {"value", "rtol", "atol"} or not all(
-                finite_number(spec[k]) for k in spec) or spec["rtol"] < 0 or spec["atol"] < 0:
+                finite_float(spec[k]) is not None for k in spec) or spec["rtol"] < 0 or spec["atol"] < 0:
             raise ConfigError("expected {value: finite number, rtol: number >= 0, atol: number >= 0}", path=path,
                               field=f"values.{name}")
     identified = doc.get("identified")

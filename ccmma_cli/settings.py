@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ccmma_cli.arm import FIELDS, load_yaml, resolve_config
+from ccmma_cli.arm import FIELDS, finite_float, load_yaml, resolve_config, short_repr
 from ccmma_cli.errors import ConfigError
 from ccmma_cli.gsaa import GsaaSettings
 
@@ -73,18 +73,6 @@ class OptimizerConfig:
 MAX_COUNT = 10**7  # population, generations, rounds...: far beyond any use, small enough to allocate
 
 
-def _finite(value) -> bool:
-    try:
-        return bool(np.isfinite(float(value)))
-    except OverflowError:  # an integer beyond float range
-        return False
-
-
-def _short(value) -> str:
-    text = repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."
-
-
 def _section(cls, doc, path, name):
     if doc is None:
         return cls()
@@ -103,11 +91,11 @@ def _section(cls, doc, path, name):
                 raise ConfigError(f"expected true or false, found {value!r}", path=path, field=where)
         elif isinstance(default, int):
             if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_COUNT:
-                raise ConfigError(f"expected a whole number from 1 to {MAX_COUNT}, found {_short(value)}", path=path,
-                                  field=where)
+                raise ConfigError(f"expected a whole number from 1 to {MAX_COUNT}, found {short_repr(value)}",
+                                  path=path, field=where)
         else:
-            if isinstance(value, bool) or not isinstance(value, int | float) or not _finite(value):
-                raise ConfigError(f"expected a finite number, found {_short(value)}", path=path, field=where)
+            if finite_float(value) is None:
+                raise ConfigError(f"expected a finite number, found {short_repr(value)}", path=path, field=where)
             value = float(value)
             if value < 0:
                 raise ConfigError(f"expected a number >= 0, found {value}", path=path, field=where)
@@ -154,8 +142,8 @@ def optimizer_from_dict(doc, source: str = "<dict>") -> OptimizerConfig:
     if not isinstance(ident, dict) or set(ident) - {"tolerance"}:
         raise ConfigError("expected a mapping with the key 'tolerance'", path=path, field="identifiability")
     tol = ident.get("tolerance", 0.01)
-    if isinstance(tol, bool) or not isinstance(tol, int | float) or not _finite(tol) or not 0 < tol < 1:
-        raise ConfigError(f"expected a number in (0, 1), found {_short(tol)}", path=path,
+    if finite_float(tol) is None or not 0 < tol < 1:
+        raise ConfigError(f"expected a number in (0, 1), found {short_repr(tol)}", path=path,
                           field="identifiability.tolerance")
     return OptimizerConfig(bounds=bounds, gsaa=gsaa, polish=polish, rejection=rejection, tolerance=float(tol),
                            source=source)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ccmma_cli.arm import ArmModel, arm_from_dict, errors_from_dict, load_yaml
+from ccmma_cli.arm import ArmModel, arm_from_dict, errors_from_dict, finite_float, load_yaml, short_repr
 from ccmma_cli.errors import CalibrationError, ConfigError
 from ccmma_cli.objective import ErrorStats, Objective
 from ccmma_cli.result import read_document
@@ -54,13 +54,9 @@ def load_thresholds(path: str | os.PathLike) -> Thresholds:
             continue
         if key not in names:
             raise ConfigError(f"unknown key; allowed: {sorted(names)}", path=path, field=key)
-        try:
-            limit = float(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
-        except OverflowError:  # an integer beyond float range
-            limit = None
-        if limit is None or not np.isfinite(limit) or not limit > 0:
-            shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
-            raise ConfigError(f"expected a finite limit in mm > 0, found {shown}", path=path, field=key)
+        limit = finite_float(value)
+        if limit is None or not limit > 0:
+            raise ConfigError(f"expected a finite limit in mm > 0, found {short_repr(value)}", path=path, field=key)
         values[key] = limit
     return Thresholds(**values)
 
