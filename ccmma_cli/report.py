@@ -32,7 +32,7 @@ import yaml
 
 from ccmma_cli import __version__
 from ccmma_cli.arm import FIELD_UNITS
-from ccmma_cli.atomic import TEMP_PREFIX
+from ccmma_cli.atomic import TEMP_PREFIX, check_folder
 from ccmma_cli.errors import CcmmaError, OutputError
 from ccmma_cli.objective import Design, ErrorStats, Summary
 from ccmma_cli.result import CALIBRATION_FORMAT, plain, read_document
@@ -212,13 +212,7 @@ def _check_out_dir(out_dir: Path, force: bool) -> None:
         if any(out_dir.iterdir()) and not force:
             raise OutputError("the output folder exists and is not empty", path=out_dir,
                               fix="pass --force to replace it, or choose another folder")
-    parent = out_dir.parent
-    if not parent.is_dir():
-        raise OutputError(f"the folder {parent} does not exist", path=out_dir,
-                          fix="create it first or choose another output folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputError(f"the folder {parent} is not writable", path=out_dir,
-                          fix="choose a folder you can write to")
+    check_folder(out_dir.parent, out_dir)
 
 
 def _install(tmp: Path, out_dir: Path, force: bool) -> None:
