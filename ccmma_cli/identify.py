@@ -38,29 +38,31 @@ def steps(objective: Objective) -> np.ndarray:
     return np.tile(per_joint, objective.arm.n_joints)
 
 
-def jacobian(objective: Objective, errors: np.ndarray, columns=None) -> np.ndarray:
-    """(m, n) central-difference Jacobian of the residuals at `errors` (5J,) for the listed
-    columns (default all 5J), in the parameters' own units (mm, rad)."""
+def perturbed_positions(objective: Objective, errors: np.ndarray, columns=None):
+    """Probe positions (2n, N, 3) at errors +- h along each listed column (default all 5J),
+    rows 2k / 2k+1 for column k, in one population call; and the steps h (n,)."""
     errors = np.asarray(errors, dtype=np.float64).ravel()
     cols = np.arange(errors.size) if columns is None else np.asarray(columns, dtype=np.int64)
     h = steps(objective)[cols]
     pop = np.repeat(errors[None, :], 2 * cols.size, axis=0)
     pop[2 * np.arange(cols.size), cols] += h
     pop[2 * np.arange(cols.size) + 1, cols] -= h
-    r = objective.residuals(pop)
+    return objective.positions(pop), h
+
+
+def jacobian(objective: Objective, errors: np.ndarray, columns=None, perturbed=None) -> np.ndarray:
+    """(m, n) central-difference Jacobian of the residuals at `errors` (5J,) for the listed
+    columns (default all 5J), in the parameters' own units (mm, rad). `perturbed` reuses the
+    result of `perturbed_positions` for the same errors and columns."""
+    pos, h = perturbed if perturbed is not None else perturbed_positions(objective, errors, columns)
+    r = objective.residuals_from_positions(pos)
     return ((r[0::2] - r[1::2]) / (2 * h)[:, None]).T
 
 
-def position_jacobian_norms(objective: Objective, errors: np.ndarray) -> np.ndarray:
+def position_jacobian_norms(objective: Objective, errors: np.ndarray, perturbed=None) -> np.ndarray:
     """(5J,) RMS probe motion (mm per unit) each parameter causes: zero means it does not move
     the probe at all (e.g. a rotation about the tip when the tool offset is zero)."""
-    errors = np.asarray(errors, dtype=np.float64).ravel()
-    n = errors.size
-    h = steps(objective)
-    pop = np.repeat(errors[None, :], 2 * n, axis=0)
-    pop[2 * np.arange(n), np.arange(n)] += h
-    pop[2 * np.arange(n) + 1, np.arange(n)] -= h
-    pos = objective.positions(pop)
+    pos, h = perturbed if perturbed is not None else perturbed_positions(objective, errors)
     dp = (pos[0::2] - pos[1::2]) / (2 * h)[:, None, None]
     return np.sqrt(np.mean(np.sum(dp ** 2, axis=2), axis=1))
 
@@ -125,7 +127,8 @@ def analyse(objective: Objective, errors, tolerance: float, exclude=()) -> Ident
     errors = np.asarray(errors, dtype=np.float64).ravel()
     names = objective.arm.parameter_names
     scale = parameter_scales(objective)
-    J_raw = jacobian(objective, errors) / scale
+    perturbed = perturbed_positions(objective, errors)   # one population call for both uses
+    J_raw = jacobian(objective, errors, perturbed=perturbed) / scale
     J = project_rigid(J_raw, rotation_nuisance(objective, errors))
     excluded = [names.index(x) for x in exclude]
     cand = np.array([k for k in range(len(names)) if k not in excluded], dtype=np.int64)
@@ -140,7 +143,7 @@ def analyse(objective: Objective, errors, tolerance: float, exclude=()) -> Ident
     fixed = [names[k] for k in order[rank:]] + [names[k] for k in excluded]
     col_norm = np.linalg.norm(J, axis=0) / ref
     raw_norm = np.linalg.norm(J_raw, axis=0) / ref
-    move = position_jacobian_norms(objective, errors) / scale
+    move = position_jacobian_norms(objective, errors, perturbed=perturbed) / scale
     move_ref = max(float(move.max()), 1e-300)
     reasons = {}
     for k in order[rank:]:
