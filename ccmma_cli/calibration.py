@@ -14,7 +14,7 @@ from ccmma_cli.errors import CalibrationError
 from ccmma_cli.gsaa import Gsaa, SolverResult
 from ccmma_cli.objective import Design, ErrorStats, Objective
 from ccmma_cli.polish import PolishResult, polish
-from ccmma_cli.session import Session
+from ccmma_cli.session import Session, range_warnings
 from ccmma_cli.settings import OptimizerConfig
 
 CHI3_MEDIAN = 1.5382  # median of the norm of a 3-D standard normal vector
@@ -67,15 +67,7 @@ def session_warnings(arm: ArmModel, session: Session) -> list[str]:
         if holes.size == 1:
             out.append(f"placement {int(p)} has only one hole ({int(np.sum(session.placement == p))} samples): "
                        "it adds repeatability but no length information")
-    for j in range(arm.n_joints):
-        lo, hi = arm.ranges[j]
-        col = session.readings[:, j]
-        outside = int(np.count_nonzero((col < lo) | (col > hi)))
-        if outside:
-            unit = "deg" if arm.joint_types[j] == "revolute" else "mm"
-            k = np.rad2deg if unit == "deg" else float
-            out.append(f"joint {j + 1} ({arm.joint_names[j]}): {outside} reading(s) outside the arm's range "
-                       f"[{k(lo):g}, {k(hi):g}] {unit}")
+    out += range_warnings(session, arm)
     return out
 
 

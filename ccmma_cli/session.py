@@ -681,6 +681,22 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
 # Inspection and provenance
 # --------------------------------------------------------------------------------------------
 
+def range_warnings(session: Session, arm) -> list[str]:
+    """One line per joint with readings outside the arm config's range (a count, the range in
+    mm or deg). For a session whose columns match the arm."""
+    out = []
+    for j in range(arm.n_joints):
+        lo, hi = arm.ranges[j]
+        col = session.readings[:, j]
+        outside = int(np.count_nonzero((col < lo) | (col > hi)))
+        if outside:
+            unit = "deg" if arm.joint_types[j] == "revolute" else "mm"
+            k = np.rad2deg if unit == "deg" else float
+            out.append(f"joint {j + 1} ({arm.joint_names[j]}): {outside} reading(s) outside the arm's range "
+                       f"[{k(lo):g}, {k(hi):g}] {unit}")
+    return out
+
+
 def describe_session(session: Session, arm=None) -> dict:
     """What `ccmma inspect` shows: plain Python types only (JSON-serialisable)."""
     n_joints = session.n_joints
@@ -725,12 +741,7 @@ def describe_session(session: Session, arm=None) -> dict:
                 if arm.joint_types[j] != kind:
                     warnings.append(f"column {j + 1} is {kind} ({session.units[j]}), "
                                     f"the arm's joint {j + 1} is {arm.joint_types[j]}")
-                lo, hi = (float(v) for v in arm.ranges[j])
-                col = session.readings[:, j]
-                outside = int(np.count_nonzero((col < lo) | (col > hi)))
-                if outside:
-                    warnings.append(f"column {j + 1} ({names[j]}): {outside} reading(s) outside the arm's "
-                                    f"range [{lo:g}, {hi:g}]")
+            warnings += range_warnings(session, arm)
         out["arm_warnings"] = warnings
     return out
 
