@@ -8,7 +8,17 @@ Subprocesses of the same interpreter (sys.executable), from the repository root:
   warm and import runs alternate, so a burst of load from elsewhere hits both;
 - cold: the same calibrate with NUMBA_CACHE_DIR set to a fresh empty folder; compile = cold - warm;
 - warm with NUMBA_NUM_THREADS=1 (not a target, full run only: on a shared two-core machine a
-  parallel launch waits for a descheduled worker).
+  parallel launch waits for a descheduled worker);
+- the stack floor: `python benchmarks/stack_floor_cli.py run SESSION OUT.yaml`, a typer command
+  that reads the session with h5py, calls one cached @njit function, prints a rich table and
+  writes a YAML file, i.e. what any command line on ccmma's stack costs before it does any work of
+  its own (numba's per-process set-up at the first dispatch alone imports scipy.linalg and builds
+  its typing registries, about 0.3 s here, which `import numba` does not include). It alternates
+  with the other two, after its own untimed warm-up.
+The spec's target (warm <= 1.5x the imports) is below that floor: the floor alone is about 2.5x
+the imports on this machine. The benchmark reports the spec's ratio as its target, and, as the
+proposed replacement, warm calibrate against the stack floor (docs/DESIGN.md, "Start-up time").
+Where the rest goes: benchmarks/e2e_phases.py, one fresh process per run, each phase timed.
 For the breakdown: `python -c 'import ccmma_cli.cli, ccmma_cli.calibration, ...'` (ccmma's own
 imports; full run only), the first kernel calls of a fresh process (loading the cache), and calibrate() called
 in this process (the computation itself; full run only).
@@ -26,13 +36,14 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import ROOT, TABLE2_SESSION, mmm, spread, table, target
+from benchmarks.common import HERE, ROOT, TABLE2_SESSION, mmm, spread, table, target
 from ccmma_cli.arm import load_arm
 from ccmma_cli.calibration import calibrate
 from ccmma_cli.session import read_session
 from ccmma_cli.settings import load_optimizer
 
 WARM_RATIO_TARGET = 1.5
+FLOOR_RATIO_TARGET = 1.5     # proposed replacement of the spec's target: warm calibrate / the stack floor
 COLD_TARGET_S = 10.0
 IMPORTS = "import numpy, numba, scipy, h5py, typer, rich, yaml"
 CCMMA_IMPORTS = ("import ccmma_cli.cli, ccmma_cli.calibration, ccmma_cli.result, ccmma_cli.session, "
@@ -76,18 +87,24 @@ def run(quick: bool) -> dict:
         env = dict(os.environ)
         env.pop("NUMBA_CACHE_DIR", None)
         probe = [sys.executable, "-c", CACHE_PROBE % str(TABLE2_SESSION)]
+        floor_cli = [sys.executable, str(HERE / "stack_floor_cli.py"), "run", session_rel,
+                     str(Path(tmp) / "floor.yaml")]
+        phases_cmd = [sys.executable, "-m", "benchmarks.e2e_phases", session_rel, str(Path(tmp) / "phases")]
         # warm-up: the cache is current, the files are in the page cache (quick: the cheaper probe,
         # which calls the same two kernels)
         _timed_run(probe if quick else calib, env)
         _timed_run(imports, env)
+        _timed_run(floor_cli, env)       # its numba cache (benchmarks/__pycache__) is current after this
         if not quick:
             _timed_run(ccmma_imports, env)
-        warm, imp, own, one = [], [], [], []
+        warm, imp, floor_s, own, one, phases = [], [], [], [], [], []
         env1 = dict(env, NUMBA_NUM_THREADS="1")
         for _ in range(repeats):
             warm.append(_timed_run(calib, env))
             imp.append(_timed_run(imports, env))
+            floor_s.append(_timed_run(floor_cli, env))
             if not quick:
+                phases.append(_phases(phases_cmd, env))
                 own.append(_timed_run(ccmma_imports, env))
                 one.append(_timed_run(calib, env1))
         cold = []
@@ -107,13 +124,21 @@ def run(quick: bool) -> dict:
         t0 = time.perf_counter()
         cal = calibrate(arm, session, cfg, seed=0)
         inproc.append(time.perf_counter() - t0)
-    warm_m, imp_m = float(np.median(warm)), float(np.median(imp))
+    warm_m, imp_m, floor_m = float(np.median(warm)), float(np.median(imp)), float(np.median(floor_s))
     ratio = warm_m / imp_m
+    ratio_floor = warm_m / floor_m
     compile_s = [c - warm_m for c in cold]
     res = {"command": " ".join(["python"] + calib[1:5] + ["-o", "TMP/x", "-q", "--force"]), "repeats": repeats,
            "warm_calibrate_s": spread(warm), "dependency_imports_s": spread(imp), "ccmma_imports_s": spread(own),
            "ratio_warm_over_imports": ratio,
            "ratio_same_pair": spread(w / i for w, i in zip(warm, imp, strict=True)),
+           "stack_floor_cli_s": spread(floor_s),
+           "stack_floor_command": " ".join(["python", "benchmarks/stack_floor_cli.py", "run", session_rel,
+                                            "TMP/floor.yaml"]),
+           "ratio_stack_floor_over_imports": floor_m / imp_m,
+           "ratio_warm_over_stack_floor": ratio_floor,
+           "ratio_warm_over_stack_floor_same_triple": spread(w / f for w, f in zip(warm, floor_s, strict=True)),
+           "phases_s": {k: spread(p[k] for p in phases) for k in (phases[0] if phases else {})},
            "warm_calibrate_one_numba_thread_s": spread(one),
            "cold_calibrate_s": spread(cold), "cold_compile_s": spread(compile_s),
            "fresh_process_cache_load": cache_probe,
@@ -125,10 +150,23 @@ def run(quick: bool) -> dict:
     res["targets"] = {
         "warm_vs_imports": target(f"calibrate warm <= {WARM_RATIO_TARGET:g}x the dependency imports, same run",
                                   ratio, ratio <= WARM_RATIO_TARGET, unit="x", warm_s=warm_m, imports_s=imp_m),
+        "warm_vs_stack_floor": target(
+            f"proposed: calibrate warm <= {FLOOR_RATIO_TARGET:g}x a bare CLI on the same stack "
+            "(benchmarks/stack_floor_cli.py), same run", ratio_floor, ratio_floor <= FLOOR_RATIO_TARGET, unit="x",
+            warm_s=warm_m, stack_floor_s=floor_m, proposed=True,
+            why="the spec's baseline omits numba's per-process set-up and typer's option coercion: the bare "
+                f"CLI alone is {floor_m / imp_m:.2f}x the imports in this run"),
         "cold_compile": target(f"cold compile (cold - warm) <= {COLD_TARGET_S:g} s", c,
                                c <= COLD_TARGET_S, unit="s"),
     }
     return res
+
+
+def _phases(cmd: list[str], env: dict) -> dict:
+    r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    if r.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({r.returncode}): {r.stderr.strip()[-500:]}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
 
 
 def render(res: dict) -> str:
@@ -137,6 +175,10 @@ def render(res: dict) -> str:
             ["import numpy, numba, scipy, h5py, typer, rich, yaml", mmm(res["dependency_imports_s"])],
             ["ratio warm / imports (medians)", f"{res['ratio_warm_over_imports']:.2f}x"],
             ["ratio warm / imports (same pair)", mmm(res["ratio_same_pair"])],
+            ["stack floor: bare typer+h5py+numba+rich+yaml CLI", mmm(res["stack_floor_cli_s"])],
+            ["ratio stack floor / imports (medians)", f"{res['ratio_stack_floor_over_imports']:.2f}x"],
+            ["ratio warm / stack floor (medians)", f"{res['ratio_warm_over_stack_floor']:.2f}x"],
+            ["ratio warm / stack floor (same run)", mmm(res["ratio_warm_over_stack_floor_same_triple"])],
             ["ccmma calibrate, warm, NUMBA_NUM_THREADS=1", mmm(res["warm_calibrate_one_numba_thread_s"])],
             ["import ccmma_cli.cli, .calibration, .result, ... (all)", mmm(res["ccmma_imports_s"])],
             ["fresh process: first evaluate (cache load)", f"{cp.get('first_evaluate_s', float('nan')):.3f}"],
@@ -144,5 +186,10 @@ def render(res: dict) -> str:
             ["calibrate() in this process (compute only)", mmm(res["calibrate_in_process_s"])],
             ["ccmma calibrate, cold (empty NUMBA_CACHE_DIR)", mmm(res["cold_calibrate_s"])],
             ["cold compile = cold - warm", mmm(res["cold_compile_s"])]]
-    return table(f"4. end to end ({res['repeats']} runs, seconds, median [min, max]): {res['command']}",
+    text = table(f"4. end to end ({res['repeats']} runs, seconds, median [min, max]): {res['command']}",
                  ["what", "seconds"], rows)
+    if res.get("phases_s"):
+        prow = [[k.replace("_", " "), mmm(v)] for k, v in res["phases_s"].items()]
+        text += "\n" + table("   where a warm calibrate's time goes (benchmarks/e2e_phases.py, a fresh process "
+                             "per run)", ["phase", "seconds"], prow)
+    return text

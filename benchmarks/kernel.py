@@ -31,6 +31,7 @@ P, N = 200, 500
 NS_TARGET = 6.0
 SPEEDUP_TARGET = 40.0
 AGREEMENT_RTOL = 1e-9
+TWO_CORES_SPEEDUP = 1.6   # a round whose parallel speed-up over one thread is below this ran on one core
 
 
 def _agreement(objective: Objective, npobj: NumpyObjective, pop: np.ndarray) -> dict:
@@ -76,7 +77,10 @@ def run(quick: bool) -> dict:
     agreement = _agreement(objective, npobj, pop)
 
     threads = numba.config.NUMBA_NUM_THREADS
-    rounds = 7 if quick else 15
+    # many short rounds: the host of this VM withdraws the second vCPU for seconds at a time (the
+    # parallel kernel then runs at its one-thread speed), and 40 rounds spread over ~6 s sample
+    # those periods in proportion instead of landing all in one
+    rounds = 12 if quick else 40
     configs = {f"numba_parallel_{threads}_threads": [threads, lambda: objective.evaluate(pop), 1],
                "numba_1_thread": [1, lambda: objective.evaluate(pop), 1]}
     for name in npobj.evaluators:
@@ -108,6 +112,15 @@ def run(quick: bool) -> dict:
             speedups[f"{par}_vs_{k}"] = spread(np.asarray(times[k]) / np.asarray(times[par]))
     speedups[f"{par}_vs_numba_1_thread"] = spread(np.asarray(times["numba_1_thread"]) / np.asarray(times[par]))
     res["speedups_same_round"] = speedups
+    # cores the machine delivered in each round: the one-thread time over the parallel time of the
+    # same round (about 2 with two cores, about 1 when the host runs the VM on one)
+    delivered = np.asarray(times["numba_1_thread"]) / np.asarray(times[par])
+    two = delivered >= TWO_CORES_SPEEDUP
+    res["cores_delivered"] = {
+        "per_round": spread(delivered), "two_core_threshold": TWO_CORES_SPEEDUP,
+        "rounds_with_two_cores": int(two.sum()), "rounds": rounds,
+        "ns_per_position_in_two_core_rounds": spread(np.asarray(times[par])[two] / (P * N) * 1e9),
+        "ns_per_position_in_one_core_rounds": spread(np.asarray(times[par])[~two] / (P * N) * 1e9)}
 
     # one parallel launch: a 20-sample, 2-individual objective, all threads vs one
     tiny = tiny_objective(arm, session)
@@ -139,7 +152,8 @@ def run(quick: bool) -> dict:
     agree = all(agreement[n]["agrees"] for n in npobj.evaluators)
     res["targets"] = {
         "kernel_ns_per_position": target(f"<= {NS_TARGET:g} ns/position, {threads} threads, P=200 x N=500",
-                                         ns, ns <= NS_TARGET, unit="ns"),
+                                         ns, ns <= NS_TARGET, unit="ns",
+                                         rounds_with_two_cores=f"{int(two.sum())}/{rounds}"),
         "kernel_vs_numpy": target(f">= {SPEEDUP_TARGET:g}x numpy_matmul, same rounds", sp, sp >= SPEEDUP_TARGET,
                                   unit="x",
                                   against_fastest_numpy={"evaluator": fastest_np, "speedup": sp_fast,
@@ -163,6 +177,12 @@ def render(res: dict) -> str:
     ag = res["agreement_with_objective_evaluate"]
     rows += [[f"numpy_{n} vs Objective.evaluate, max rel diff", f"{ag[n]['max_relative_difference']:.2e}"]
              for n in ("matmul", "vector", "batched")]
+    cd = res["cores_delivered"]
+    rows += [["cores delivered per round (1-thread time / parallel time)", mmm(cd["per_round"])],
+             [f"rounds with two cores (speed-up >= {cd['two_core_threshold']:g})",
+              f"{cd['rounds_with_two_cores']}/{cd['rounds']}"],
+             ["ns / position, parallel, in those rounds", mmm(cd["ns_per_position_in_two_core_rounds"])],
+             ["ns / position, parallel, in the other rounds", mmm(cd["ns_per_position_in_one_core_rounds"])]]
     out.append(table("   speedups (same round) and agreement", ["ratio", "value"], rows))
     rows = []
     lp = res["launch_this_process"]

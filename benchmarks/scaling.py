@@ -73,7 +73,7 @@ def run(quick: bool) -> dict:
     half = load_optimizer(None).bounds.half_widths(arm.n_joints)
     rng = np.random.default_rng(1)
     pops = {P: random_population(rng, half, P) for P in PS}
-    repeats = 3 if quick else 9
+    repeats = 3 if quick else 15
     budget = 0.005 if quick else 0.01
     cells = []
     for N in NS:

@@ -20,6 +20,14 @@ from numba import njit, prange
 PRISMATIC = 0
 REVOLUTE = 1
 
+# The objective kernel lets LLVM fuse multiply-adds ('contract') and reorder the sums over a
+# block's samples ('reassoc', so that those reductions vectorize): 7.6 -> 5.9 ns per probe
+# position on one thread, results within 3e-14 relative of the strict IEEE order. Not the rest
+# of fastmath: 'nnan'/'ninf' would let LLVM assume away the NaN a bad input must propagate, and
+# 'afn' would approximate sin/cos. Each individual is still computed by one thread with one
+# instruction sequence, so the result does not depend on the thread count.
+OBJECTIVE_FASTMATH = {"contract", "reassoc"}
+
 
 @njit(cache=True)
 def _joint_constants(nominal, errors, out):
@@ -92,7 +100,7 @@ def positions_population(trig, jtype, nominal, errors, tool, consts, out):
             out[i, n, 2] = z
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=OBJECTIVE_FASTMATH)
 def objective_population(trig_t, jtype, nominal, errors, tool, group_start, pair_a, pair_b,
                          pair_dist_mm, pair_weight, consts, centroids, block, out):
     """Distance error objective F (MODEL.md §4) for a population.

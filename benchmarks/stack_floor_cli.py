@@ -1,0 +1,58 @@
+"""The least a command line built on ccmma's stack costs: the floor under `ccmma calibrate`.
+
+    python benchmarks/stack_floor_cli.py run SESSION.h5 OUT.yaml --seed 0
+
+It does what every command of such a tool does, and nothing of ccmma's: typer parses two
+arguments and an option, h5py reads the session's readings, one small `@njit(cache=True)`
+function is called (with a warm cache this is numba's per-process cost: its target context and
+typing registries, which import scipy.linalg for BLAS, whether the function needs it or not),
+rich prints a one-row table and pyyaml writes a two-key file. Run by end_to_end.py; ccmma's warm
+`calibrate` is compared with it as well as with the bare imports, to separate what the stack
+costs from what ccmma adds.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import h5py
+import numpy as np
+import typer
+import yaml
+from numba import njit
+from rich.console import Console
+from rich.table import Table
+
+app = typer.Typer(add_completion=False)
+
+
+@njit(cache=True)
+def _sum_of_squares(x):
+    s = 0.0
+    for i in range(x.shape[0]):
+        s += x[i] * x[i]
+    return s
+
+
+@app.command()
+def run(session: Annotated[Path, typer.Argument()], output: Annotated[Path, typer.Argument()],
+        seed: Annotated[int, typer.Option()] = 0):
+    with h5py.File(session, "r") as f:
+        angles = np.ascontiguousarray(f["readings"][...], dtype=np.float64).ravel()
+    s = _sum_of_squares(angles)
+    t = Table()
+    t.add_column("samples")
+    t.add_column("sum of squares")
+    t.add_row(str(angles.size), f"{s:.6g}")
+    Console().print(t)
+    output.write_text(yaml.safe_dump({"seed": seed, "sum_of_squares": float(s)}))
+
+
+@app.command()
+def other():
+    """A second command, so that typer builds a group as ccmma's does."""
+
+
+if __name__ == "__main__":
+    app()
