@@ -11,21 +11,28 @@ Subprocesses of the same interpreter (sys.executable), from the repository root:
   parallel launch waits for a descheduled worker);
 - the stack floor: `python benchmarks/stack_floor_cli.py run SESSION OUT.yaml`, a typer command
   that reads the session with h5py, calls one cached @njit function, prints a rich table and
-  writes a YAML file, i.e. what any command line on ccmma's stack costs before it does any work of
-  its own (numba's per-process set-up at the first dispatch alone imports scipy.linalg and builds
-  its typing registries, about 0.3 s here, which `import numba` does not include). It alternates
-  with the other two, after its own untimed warm-up.
-The spec's target (warm <= 1.5x the imports) is below that floor: the floor alone is about 2.5x
-the imports on this machine. The benchmark reports the spec's ratio as its target, and, as the
-proposed replacement, warm calibrate against the stack floor (docs/DESIGN.md, "Start-up time").
-Where the rest goes: benchmarks/e2e_phases.py, one fresh process per run, each phase timed.
-For the breakdown: `python -c 'import ccmma_cli.cli, ccmma_cli.calibration, ...'` (ccmma's own
-imports; full run only), the first kernel calls of a fresh process (loading the cache), and calibrate() called
-in this process (the computation itself; full run only).
+  writes a YAML file, with the garbage-collector settings of ccmma's console script: what any
+  command line on ccmma's stack costs before it does work of its own. numba's per-process set-up
+  at the first dispatch builds its typing registries and imports scipy.linalg (about 0.2 s here),
+  and typer imports pydantic to coerce options; `import numba` and the lazy `import scipy` of the
+  baseline include neither. It alternates with the other two, after its own untimed warm-up.
+The spec's target (warm <= 1.5x the imports) is below that floor: the floor alone is about 2x
+the imports on this machine. The benchmark reports the spec's ratio as its target and, as the
+proposed replacement, what ccmma adds above the floor against the spec's own allowance for it:
+warm - floor <= (1.5 - 1) x imports (docs/DESIGN.md, "Start-up time").
+Where the time goes: benchmarks/e2e_phases.py, one fresh process per run (full run only), each
+phase timed; the interpreter's start and exit are that process's wall time less what it timed.
+Also, full run only: `python -c 'import ccmma_cli.cli, ccmma_cli.calibration, ...'` (ccmma's own
+imports), the first kernel calls of a fresh process (loading the cache), and calibrate() called
+in this process (the computation itself).
+Before timing, ccmma_cli/ is byte-compiled (`compileall`), as installing a wheel does: with
+PYTHONDONTWRITEBYTECODE set (it is on the benchmark machine) an editable install would otherwise
+compile ccmma's modules from source in every run.
 """
 
 from __future__ import annotations
 
+import compileall
 import json
 import os
 import subprocess
@@ -43,7 +50,6 @@ from ccmma_cli.session import read_session
 from ccmma_cli.settings import load_optimizer
 
 WARM_RATIO_TARGET = 1.5
-FLOOR_RATIO_TARGET = 1.5     # proposed replacement of the spec's target: warm calibrate / the stack floor
 COLD_TARGET_S = 10.0
 IMPORTS = "import numpy, numba, scipy, h5py, typer, rich, yaml"
 CCMMA_IMPORTS = ("import ccmma_cli.cli, ccmma_cli.calibration, ccmma_cli.result, ccmma_cli.session, "
@@ -90,6 +96,7 @@ def run(quick: bool) -> dict:
         floor_cli = [sys.executable, str(HERE / "stack_floor_cli.py"), "run", session_rel,
                      str(Path(tmp) / "floor.yaml")]
         phases_cmd = [sys.executable, "-m", "benchmarks.e2e_phases", session_rel, str(Path(tmp) / "phases")]
+        compiled = compileall.compile_dir(str(ROOT / "ccmma_cli"), quiet=1, force=False)
         # warm-up: the cache is current, the files are in the page cache (quick: the cheaper probe,
         # which calls the same two kernels)
         _timed_run(probe if quick else calib, env)
@@ -127,6 +134,8 @@ def run(quick: bool) -> dict:
     warm_m, imp_m, floor_m = float(np.median(warm)), float(np.median(imp)), float(np.median(floor_s))
     ratio = warm_m / imp_m
     ratio_floor = warm_m / floor_m
+    added = warm_m - floor_m
+    allowance = (WARM_RATIO_TARGET - 1.0) * imp_m
     compile_s = [c - warm_m for c in cold]
     res = {"command": " ".join(["python"] + calib[1:5] + ["-o", "TMP/x", "-q", "--force"]), "repeats": repeats,
            "warm_calibrate_s": spread(warm), "dependency_imports_s": spread(imp), "ccmma_imports_s": spread(own),
@@ -138,6 +147,9 @@ def run(quick: bool) -> dict:
            "ratio_stack_floor_over_imports": floor_m / imp_m,
            "ratio_warm_over_stack_floor": ratio_floor,
            "ratio_warm_over_stack_floor_same_triple": spread(w / f for w, f in zip(warm, floor_s, strict=True)),
+           "added_over_stack_floor_s": added, "allowance_s": allowance,
+           "added_over_stack_floor_same_triple_s": spread(w - f for w, f in zip(warm, floor_s, strict=True)),
+           "bytecode_compiled": bool(compiled),
            "phases_s": {k: spread(p[k] for p in phases) for k in (phases[0] if phases else {})},
            "warm_calibrate_one_numba_thread_s": spread(one),
            "cold_calibrate_s": spread(cold), "cold_compile_s": spread(compile_s),
@@ -150,12 +162,13 @@ def run(quick: bool) -> dict:
     res["targets"] = {
         "warm_vs_imports": target(f"calibrate warm <= {WARM_RATIO_TARGET:g}x the dependency imports, same run",
                                   ratio, ratio <= WARM_RATIO_TARGET, unit="x", warm_s=warm_m, imports_s=imp_m),
-        "warm_vs_stack_floor": target(
-            f"proposed: calibrate warm <= {FLOOR_RATIO_TARGET:g}x a bare CLI on the same stack "
-            "(benchmarks/stack_floor_cli.py), same run", ratio_floor, ratio_floor <= FLOOR_RATIO_TARGET, unit="x",
-            warm_s=warm_m, stack_floor_s=floor_m, proposed=True,
+        "added_over_stack_floor": target(
+            f"calibrate warm - a bare CLI on the same stack (stack_floor_cli.py) <= {WARM_RATIO_TARGET - 1:g}x "
+            "the imports, same run", added, added <= allowance, unit="s", allowance_s=allowance, warm_s=warm_m,
+            stack_floor_s=floor_m, imports_s=imp_m, proposed=True,
             why="the spec's baseline omits numba's per-process set-up and typer's option coercion: the bare "
-                f"CLI alone is {floor_m / imp_m:.2f}x the imports in this run"),
+                f"CLI alone is {floor_m / imp_m:.2f}x the imports in this run; this keeps the spec's allowance "
+                "for ccmma's own work and puts it on top of that floor"),
         "cold_compile": target(f"cold compile (cold - warm) <= {COLD_TARGET_S:g} s", c,
                                c <= COLD_TARGET_S, unit="s"),
     }
@@ -163,10 +176,15 @@ def run(quick: bool) -> dict:
 
 
 def _phases(cmd: list[str], env: dict) -> dict:
+    t0 = time.perf_counter()
     r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    wall = time.perf_counter() - t0
     if r.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({r.returncode}): {r.stderr.strip()[-500:]}")
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    out["interpreter_start_and_exit"] = wall - out["total_in_process"]
+    out["process_wall"] = wall
+    return out
 
 
 def render(res: dict) -> str:
@@ -179,6 +197,9 @@ def render(res: dict) -> str:
             ["ratio stack floor / imports (medians)", f"{res['ratio_stack_floor_over_imports']:.2f}x"],
             ["ratio warm / stack floor (medians)", f"{res['ratio_warm_over_stack_floor']:.2f}x"],
             ["ratio warm / stack floor (same run)", mmm(res["ratio_warm_over_stack_floor_same_triple"])],
+            ["added: warm - stack floor (medians)", f"{res['added_over_stack_floor_s']:.3f}"],
+            ["added: warm - stack floor (same run)", mmm(res["added_over_stack_floor_same_triple_s"])],
+            ["allowance: (1.5 - 1) x imports", f"{res['allowance_s']:.3f}"],
             ["ccmma calibrate, warm, NUMBA_NUM_THREADS=1", mmm(res["warm_calibrate_one_numba_thread_s"])],
             ["import ccmma_cli.cli, .calibration, .result, ... (all)", mmm(res["ccmma_imports_s"])],
             ["fresh process: first evaluate (cache load)", f"{cp.get('first_evaluate_s', float('nan')):.3f}"],

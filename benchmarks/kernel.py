@@ -31,7 +31,8 @@ P, N = 200, 500
 NS_TARGET = 6.0
 SPEEDUP_TARGET = 40.0
 AGREEMENT_RTOL = 1e-9
-TWO_CORES_SPEEDUP = 1.6   # a round whose parallel speed-up over one thread is below this ran on one core
+ALL_CORES_FRACTION = 0.8   # a round whose parallel speed-up over one thread is below 0.8x the thread
+                           # count did not get a core per thread (1.6 on two threads)
 
 
 def _agreement(objective: Objective, npobj: NumpyObjective, pop: np.ndarray) -> dict:
@@ -115,12 +116,13 @@ def run(quick: bool) -> dict:
     # cores the machine delivered in each round: the one-thread time over the parallel time of the
     # same round (about 2 with two cores, about 1 when the host runs the VM on one)
     delivered = np.asarray(times["numba_1_thread"]) / np.asarray(times[par])
-    two = delivered >= TWO_CORES_SPEEDUP
-    res["cores_delivered"] = {
-        "per_round": spread(delivered), "two_core_threshold": TWO_CORES_SPEEDUP,
-        "rounds_with_two_cores": int(two.sum()), "rounds": rounds,
-        "ns_per_position_in_two_core_rounds": spread(np.asarray(times[par])[two] / (P * N) * 1e9),
-        "ns_per_position_in_one_core_rounds": spread(np.asarray(times[par])[~two] / (P * N) * 1e9)}
+    threshold = ALL_CORES_FRACTION * threads
+    full = delivered >= threshold
+    res["cores_delivered"] = None if threads == 1 else {
+        "per_round": spread(delivered), "all_cores_threshold": threshold,
+        "rounds_with_all_cores": int(full.sum()), "rounds": rounds,
+        "ns_per_position_in_all_core_rounds": spread(np.asarray(times[par])[full] / (P * N) * 1e9),
+        "ns_per_position_in_other_rounds": spread(np.asarray(times[par])[~full] / (P * N) * 1e9)}
 
     # one parallel launch: a 20-sample, 2-individual objective, all threads vs one
     tiny = tiny_objective(arm, session)
@@ -153,7 +155,7 @@ def run(quick: bool) -> dict:
     res["targets"] = {
         "kernel_ns_per_position": target(f"<= {NS_TARGET:g} ns/position, {threads} threads, P=200 x N=500",
                                          ns, ns <= NS_TARGET, unit="ns",
-                                         rounds_with_two_cores=f"{int(two.sum())}/{rounds}"),
+                                         rounds_with_all_cores=None if threads == 1 else f"{int(full.sum())}/{rounds}"),
         "kernel_vs_numpy": target(f">= {SPEEDUP_TARGET:g}x numpy_matmul, same rounds", sp, sp >= SPEEDUP_TARGET,
                                   unit="x",
                                   against_fastest_numpy={"evaluator": fastest_np, "speedup": sp_fast,
@@ -178,11 +180,12 @@ def render(res: dict) -> str:
     rows += [[f"numpy_{n} vs Objective.evaluate, max rel diff", f"{ag[n]['max_relative_difference']:.2e}"]
              for n in ("matmul", "vector", "batched")]
     cd = res["cores_delivered"]
-    rows += [["cores delivered per round (1-thread time / parallel time)", mmm(cd["per_round"])],
-             [f"rounds with two cores (speed-up >= {cd['two_core_threshold']:g})",
-              f"{cd['rounds_with_two_cores']}/{cd['rounds']}"],
-             ["ns / position, parallel, in those rounds", mmm(cd["ns_per_position_in_two_core_rounds"])],
-             ["ns / position, parallel, in the other rounds", mmm(cd["ns_per_position_in_one_core_rounds"])]]
+    if cd is not None:
+        rows += [["cores delivered per round (1-thread time / parallel time)", mmm(cd["per_round"])],
+                 [f"rounds with a core per thread (speed-up >= {cd['all_cores_threshold']:g})",
+                  f"{cd['rounds_with_all_cores']}/{cd['rounds']}"],
+                 ["ns / position, parallel, in those rounds", mmm(cd["ns_per_position_in_all_core_rounds"])],
+                 ["ns / position, parallel, in the other rounds", mmm(cd["ns_per_position_in_other_rounds"])]]
     out.append(table("   speedups (same round) and agreement", ["ratio", "value"], rows))
     rows = []
     lp = res["launch_this_process"]

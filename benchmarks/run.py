@@ -46,6 +46,7 @@ def _machine() -> dict:
             "openblas_num_threads_set_at_start": _OPENBLAS_AT_START is not None,
             "openblas_num_threads_used": os.environ.get("OPENBLAS_NUM_THREADS"),
             "numba_threading_layer_env": os.environ.get("NUMBA_THREADING_LAYER"),
+            "pythondontwritebytecode_env": os.environ.get("PYTHONDONTWRITEBYTECODE"),
             "loadavg_at_start": list(os.getloadavg())}
 
 
@@ -104,7 +105,8 @@ def main(argv=None) -> int:
             v = t["value"]
             shown = f"{v:.3g}{' ' + t['unit'] if t.get('unit') else ''}" if isinstance(v, float) else str(v)
             oc = results[name]["section_cpu"]["other_processes_cores"]
-            rows.append([f"{name}.{key}", "MET" if t["met"] else "NOT MET", shown,
+            status = ("MET" if t["met"] else "NOT MET") + (" (proposed)" if t.get("proposed") else "")
+            rows.append([f"{name}.{key}", status, shown,
                          "-" if oc is None else f"{oc:.2f}", t["target"]])
     results["targets"] = summary
     Path(args.output).write_text(json.dumps(results, indent=2, default=_json_default) + "\n")

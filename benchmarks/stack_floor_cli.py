@@ -6,13 +6,17 @@ It does what every command of such a tool does, and nothing of ccmma's: typer pa
 arguments and an option, h5py reads the session's readings, one small `@njit(cache=True)`
 function is called (with a warm cache this is numba's per-process cost: its target context and
 typing registries, which import scipy.linalg for BLAS, whether the function needs it or not),
-rich prints a one-row table and pyyaml writes a two-key file. Run by end_to_end.py; ccmma's warm
-`calibrate` is compared with it as well as with the bare imports, to separate what the stack
-costs from what ccmma adds.
+rich prints a one-row table and pyyaml writes a two-key file. It sets up the garbage collector as
+ccmma's console script does (ccmma_cli.cli.main: a young-generation threshold of 50,000, and a
+freeze before exiting so that the interpreter's last collections skip the dependencies'
+objects), so that the two differ only in the work ccmma does. Run by end_to_end.py; ccmma's
+warm `calibrate` is compared with it as well as with the bare imports, to separate what the
+stack costs from what ccmma adds.
 """
 
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 from typing import Annotated
 
@@ -55,4 +59,8 @@ def other():
 
 
 if __name__ == "__main__":
-    app()
+    gc.set_threshold(50_000, *gc.get_threshold()[1:])
+    try:
+        app()
+    finally:
+        gc.freeze()

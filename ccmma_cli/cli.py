@@ -4,6 +4,7 @@ call the library and render; library errors (CcmmaError) become one paragraph an
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import os
 import sys
@@ -614,4 +615,18 @@ def _render_plan(rep: dict) -> None:
 
 
 def main() -> None:
-    app()
+    """The console script (`ccmma`, `python -m ccmma_cli`); tests call `app` instead."""
+    # A command's first moments import numba, scipy and h5py: about a million new objects, few of
+    # them garbage. The default young-generation threshold (700 allocations) runs the collector
+    # thousands of times over them (about 0.05 s of a warm `calibrate`); collecting every 50,000
+    # allocations still bounds the garbage and spares most of those passes.
+    gc.set_threshold(50_000, *gc.get_threshold()[1:])
+    try:
+        app()
+    finally:
+        # The interpreter's last cyclic garbage collections walk the million-odd objects that
+        # numpy, numba, scipy and h5py created: about 0.15 s of a warm `calibrate`, more than the
+        # calibration itself. By now every output is written, closed and committed, and the
+        # standard streams are flushed at exit either way, so move those objects to the permanent
+        # generation, which the collector skips; the operating system reclaims the memory.
+        gc.freeze()

@@ -350,14 +350,19 @@ def test_leftover_temp_file_does_not_break_regress_update(tmp_path):
 
 # --------------------------------------------------------------------------- Ctrl-C
 
+LONG_GENERATIONS = 6000
+
+
 @pytest.mark.parametrize("extra_delay_s", [0.0, 0.3])
 def test_ctrl_c_during_gsaa(tmp_path, extra_delay_s):
     """SIGINT while the GSAA runs (its progress line is on stderr): exit 130, one line saying so,
     no traceback, no output and no temporary file. The stopping rule is switched off so that
-    the GSAA runs all its generations, with a larger population (the default GSAA is over in ~0.3 s)."""
+    the GSAA runs all its generations, with a larger population (the default GSAA is over in ~0.1 s;
+    this one takes seconds, so that the 0.3 s extra delay still lands inside it)."""
     config = tmp_path / "long.yaml"
     config.write_text("format: ccmma-optimizer\nformat_version: 1\n"
-                      "gsaa: {population: 240, generations: 600, stop_generations: 600}\n")
+                      f"gsaa: {{population: 240, generations: {LONG_GENERATIONS}, "
+                      f"stop_generations: {LONG_GENERATIONS}}}\n")
     work = tmp_path / "work"
     work.mkdir()
     t0 = time.monotonic()
@@ -371,10 +376,10 @@ def test_ctrl_c_during_gsaa(tmp_path, extra_delay_s):
     p.send_signal(signal.SIGINT)
     rc = p.wait(timeout=30)
     err.thread.join(timeout=5)
-    done = [int(g) for g in re.findall(r"(\d+)/600", err.text)]
-    print(f"SIGINT {sent - t0:.2f} s after start at generation ~{max(done)}/600, exit {rc} after "
-          f"{time.monotonic() - sent:.2f} s")
-    assert max(done) < 600, "the GSAA had finished"
+    done = [int(g) for g in re.findall(rf"(\d+)/{LONG_GENERATIONS}", err.text)]
+    print(f"SIGINT {sent - t0:.2f} s after start at generation ~{max(done)}/{LONG_GENERATIONS}, exit {rc} "
+          f"after {time.monotonic() - sent:.2f} s")
+    assert max(done) < LONG_GENERATIONS, "the GSAA had finished"
     assert rc == 130, err.text
     assert "interrupted" in err.text and "Traceback" not in err.text, err.text
     assert sorted(p.name for p in work.iterdir()) == [], "no output and no temporary file"
