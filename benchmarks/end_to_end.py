@@ -9,14 +9,17 @@ Subprocesses of the same interpreter (sys.executable), from the repository root:
 - cold: the same calibrate with NUMBA_CACHE_DIR set to a fresh empty folder; compile = cold - warm;
 - warm with NUMBA_NUM_THREADS=1 (not a target, full run only: on a shared two-core machine a
   parallel launch waits for a descheduled worker);
+- warm with --no-polish (full run only): the same without importing scipy.optimize (and without
+  the LM, about 4 ms), to show what the polish's import costs;
 - the stack floor: `python benchmarks/stack_floor_cli.py run SESSION OUT.yaml`, a typer command
-  that reads the session with h5py, calls one cached @njit function, prints a rich table and
-  writes a YAML file, with the garbage-collector settings of ccmma's console script: what any
-  command line on ccmma's stack costs before it does work of its own. numba's per-process set-up
-  at the first dispatch builds its typing registries and imports scipy.linalg (about 0.2 s here),
-  and typer imports pydantic to coerce options; `import numba` and the lazy `import scipy` of the
-  baseline include neither. It alternates with the other two, after its own untimed warm-up.
-The spec's target (warm <= 1.5x the imports) is below that floor: the floor alone is about 2x
+  that uses each dependency as the brief prescribes and does none of ccmma's work: it reads the
+  session with h5py, calls one cached parallel @njit kernel, imports scipy.optimize (the LM
+  polish's dependency), prints a rich table and writes a YAML file, with the garbage-collector
+  settings of ccmma's console script. numba's per-process set-up at the first dispatch builds its
+  typing registries and imports scipy.linalg, typer imports pydantic to coerce options, and
+  `import scipy` is lazy: the baseline statement includes none of these. It alternates with the
+  others, after its own untimed warm-up.
+The spec's target (warm <= 1.5x the imports) is below that floor: the floor alone is about 2.3x
 the imports on this machine. The benchmark reports the spec's ratio as its target and, as the
 proposed replacement, what ccmma adds above the floor against the spec's own allowance for it:
 warm - floor <= (1.5 - 1) x imports (docs/DESIGN.md, "Start-up time").
@@ -82,7 +85,7 @@ def _timed_run(cmd: list[str], env: dict | None = None) -> float:
 
 
 def run(quick: bool) -> dict:
-    repeats = 3 if quick else 5
+    repeats = 3 if quick else 9      # the host's noise comes in bursts of seconds: more, alternated runs
     cold_runs = 1 if quick else 2
     session_rel = str(TABLE2_SESSION.relative_to(ROOT))
     with tempfile.TemporaryDirectory(prefix="ccmma-bench-") as tmp:
@@ -90,6 +93,7 @@ def run(quick: bool) -> dict:
         calib = [sys.executable, "-m", "ccmma_cli", "calibrate", session_rel, "-o", out, "-q", "--force"]
         imports = [sys.executable, "-c", IMPORTS]
         ccmma_imports = [sys.executable, "-c", CCMMA_IMPORTS]
+        calib_no_polish = calib + ["--no-polish"]   # no scipy.optimize import (and no LM, ~4 ms)
         env = dict(os.environ)
         env.pop("NUMBA_CACHE_DIR", None)
         probe = [sys.executable, "-c", CACHE_PROBE % str(TABLE2_SESSION)]
@@ -104,7 +108,7 @@ def run(quick: bool) -> dict:
         _timed_run(floor_cli, env)       # its numba cache (benchmarks/__pycache__) is current after this
         if not quick:
             _timed_run(ccmma_imports, env)
-        warm, imp, floor_s, own, one, phases = [], [], [], [], [], []
+        warm, imp, floor_s, own, one, phases, no_polish = [], [], [], [], [], [], []
         env1 = dict(env, NUMBA_NUM_THREADS="1")
         for _ in range(repeats):
             warm.append(_timed_run(calib, env))
@@ -114,6 +118,7 @@ def run(quick: bool) -> dict:
                 phases.append(_phases(phases_cmd, env))
                 own.append(_timed_run(ccmma_imports, env))
                 one.append(_timed_run(calib, env1))
+                no_polish.append(_timed_run(calib_no_polish, env))
         cold = []
         for _ in range(cold_runs):
             with tempfile.TemporaryDirectory(prefix="ccmma-numba-cache-") as cache:
@@ -150,6 +155,8 @@ def run(quick: bool) -> dict:
            "added_over_stack_floor_s": added, "allowance_s": allowance,
            "added_over_stack_floor_same_triple_s": spread(w - f for w, f in zip(warm, floor_s, strict=True)),
            "bytecode_compiled": bool(compiled),
+           "warm_calibrate_no_polish_s": spread(no_polish),
+           "added_over_stack_floor_no_polish_s": (float(np.median(no_polish)) - floor_m) if no_polish else None,
            "phases_s": {k: spread(p[k] for p in phases) for k in (phases[0] if phases else {})},
            "warm_calibrate_one_numba_thread_s": spread(one),
            "cold_calibrate_s": spread(cold), "cold_compile_s": spread(compile_s),
@@ -200,6 +207,8 @@ def render(res: dict) -> str:
             ["added: warm - stack floor (medians)", f"{res['added_over_stack_floor_s']:.3f}"],
             ["added: warm - stack floor (same run)", mmm(res["added_over_stack_floor_same_triple_s"])],
             ["allowance: (1.5 - 1) x imports", f"{res['allowance_s']:.3f}"],
+            ["ccmma calibrate --no-polish, warm (no scipy.optimize)", mmm(res["warm_calibrate_no_polish_s"])],
+            ["added without the polish: --no-polish - stack floor", res["added_over_stack_floor_no_polish_s"]],
             ["ccmma calibrate, warm, NUMBA_NUM_THREADS=1", mmm(res["warm_calibrate_one_numba_thread_s"])],
             ["import ccmma_cli.cli, .calibration, .result, ... (all)", mmm(res["ccmma_imports_s"])],
             ["fresh process: first evaluate (cache load)", f"{cp.get('first_evaluate_s', float('nan')):.3f}"],

@@ -2,16 +2,18 @@
 
     python benchmarks/stack_floor_cli.py run SESSION.h5 OUT.yaml --seed 0
 
-It does what every command of such a tool does, and nothing of ccmma's: typer parses two
-arguments and an option, h5py reads the session's readings, one small `@njit(cache=True)`
-function is called (with a warm cache this is numba's per-process cost: its target context and
-typing registries, which import scipy.linalg for BLAS, whether the function needs it or not),
-rich prints a one-row table and pyyaml writes a two-key file. It sets up the garbage collector as
-ccmma's console script does (ccmma_cli.cli.main: a young-generation threshold of 50,000, and a
-freeze before exiting so that the interpreter's last collections skip the dependencies'
-objects), so that the two differ only in the work ccmma does. Run by end_to_end.py; ccmma's
-warm `calibrate` is compared with it as well as with the bare imports, to separate what the
-stack costs from what ccmma adds.
+It uses each dependency the way the brief prescribes for ccmma, and does none of ccmma's work:
+typer parses two arguments and an option; h5py reads the session's readings; one small
+`@njit(cache=True, parallel=True)` kernel is called (with a warm cache this is numba's
+per-process cost: its target context and typing registries, which import scipy.linalg for BLAS
+whether the kernel needs it or not, and the start of the thread pool); scipy.optimize is imported,
+as the Levenberg-Marquardt polish of the brief needs it (the baseline's `import scipy` is lazy and
+loads nothing); rich prints a one-row table and pyyaml writes a two-key file. It sets up the
+garbage collector as ccmma's console script does (ccmma_cli.cli.main: a young-generation
+threshold of 50,000, and a freeze before exiting so that the interpreter's last collections skip
+the dependencies' objects), so that the two differ only in the work ccmma does. Run by
+end_to_end.py; ccmma's warm `calibrate` is compared with it as well as with the bare imports, to
+separate what the stack costs from what ccmma adds.
 """
 
 from __future__ import annotations
@@ -24,19 +26,18 @@ import h5py
 import numpy as np
 import typer
 import yaml
-from numba import njit
+from numba import njit, prange
 from rich.console import Console
 from rich.table import Table
+from scipy.optimize import least_squares  # noqa: F401  (the polish's dependency, imported as ccmma must)
 
 app = typer.Typer(add_completion=False)
 
 
-@njit(cache=True)
-def _sum_of_squares(x):
-    s = 0.0
-    for i in range(x.shape[0]):
-        s += x[i] * x[i]
-    return s
+@njit(cache=True, parallel=True)
+def _squares(x, out):
+    for i in prange(x.shape[0]):
+        out[i] = x[i] * x[i]
 
 
 @app.command()
@@ -44,7 +45,9 @@ def run(session: Annotated[Path, typer.Argument()], output: Annotated[Path, type
         seed: Annotated[int, typer.Option()] = 0):
     with h5py.File(session, "r") as f:
         angles = np.ascontiguousarray(f["readings"][...], dtype=np.float64).ravel()
-    s = _sum_of_squares(angles)
+    squares = np.empty_like(angles)
+    _squares(angles, squares)
+    s = float(squares.sum())
     t = Table()
     t.add_column("samples")
     t.add_column("sum of squares")

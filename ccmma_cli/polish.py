@@ -11,7 +11,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ccmma_cli.identify import jacobian
 from ccmma_cli.objective import Objective
@@ -47,6 +46,10 @@ def polish(objective: Objective, start, free_index, settings: PolishSettings) ->
     if free.size == 0:
         F = float(objective.evaluate(start[None, :])[0])
         return PolishResult(start, F, 1, 0, "nothing to polish: no identified parameter", 0.0)
+    # imported here, not at the top: scipy.optimize takes ~0.12 s to import (it brings linprog,
+    # sparse, special and fft), which `verify`, `inspect` and `calibrate --no-polish` need not pay
+    from scipy.optimize import least_squares
+
     res = least_squares(fun, start[free], jac=jac, method="lm", ftol=settings.ftol, xtol=settings.ftol,
                         gtol=settings.ftol, max_nfev=settings.max_nfev, x_scale="jac")
     x = full(res.x)
