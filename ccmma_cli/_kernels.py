@@ -21,8 +21,9 @@ PRISMATIC = 0
 REVOLUTE = 1
 
 # The objective kernel lets LLVM fuse multiply-adds ('contract') and reorder the sums over a
-# block's samples ('reassoc', so that those reductions vectorize): 7.6 -> 5.9 ns per probe
-# position on one thread, results within 3e-14 relative of the strict IEEE order. Not the rest
+# block's samples ('reassoc', so that those reductions vectorize): 7.6 -> 5.6-5.9 ns per probe
+# position on one thread; F moves by at most 2e-12 relative from the strict IEEE order (near
+# the optimum, where F is smallest; 3e-14 on random populations). Not the rest
 # of fastmath: 'nnan'/'ninf' would let LLVM assume away the NaN a bad input must propagate, and
 # 'afn' would approximate sin/cos. Each individual is still computed by one thread with one
 # instruction sequence, so the result does not depend on the thread count.

@@ -183,3 +183,27 @@ def test_json_is_strict_when_a_statistic_is_undefined(tmp_path):
     doc = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"non-standard JSON constant {c}"))
     assert doc["stats"]["after"]["length"] == {"max": None, "mean": None, "std": None, "count": 0}
     assert "only one hole" in " ".join(r.output.split())
+
+
+def test_scipy_optimize_is_imported_only_when_the_polish_runs(tmp_path):
+    """Start-up (docs/DESIGN.md): scipy.optimize takes ~0.12 s to import, so the modules behind
+    verify, inspect and calibrate --no-polish must not import it; the polish itself does."""
+    code = ("import sys\n"
+            "import ccmma_cli.cli, ccmma_cli.calibration, ccmma_cli.verify, ccmma_cli.session, ccmma_cli.result\n"
+            "print('scipy.optimize' in sys.modules)\n"
+            "from ccmma_cli.cli import main\n"
+            "sys.argv = ['ccmma', 'calibrate', sys.argv[1], '-o', sys.argv[2], '-q', '--no-polish']\n"
+            "try:\n"
+            "    main()\n"
+            "finally:\n"
+            "    print('scipy.optimize' in sys.modules, file=sys.stderr)\n")
+    r = subprocess.run([sys.executable, "-c", code, str(PAPER), str(tmp_path / "np")], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines()[0] == "False"
+    assert r.stderr.strip().splitlines()[-1] == "False", r.stderr
+    r = subprocess.run([sys.executable, "-m", "ccmma_cli", "calibrate", str(PAPER), "-o", str(tmp_path / "p"), "-q"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    doc = yaml.safe_load((tmp_path / "p.yaml").read_text())
+    assert doc["optimizer"]["polish"]["evaluations"] > 0      # the polish did run, with its import
