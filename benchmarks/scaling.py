@@ -85,8 +85,13 @@ def run(quick: bool) -> dict:
 
             cells.append((N, P, obj, fn, calls_for(fn, budget)))
     times = {(N, P): [] for N, P, *_ in cells}
-    for _ in range(repeats):          # the repeats of a cell are spread over the whole section
-        for N, P, _obj, fn, inner in cells:
+    # the repeats of a cell are spread over the whole section; within a repeat the N=10,000 and
+    # N=100,000 cells of one P run back to back, so that each repeat gives a growth ratio of two
+    # timings taken in the same few tens of milliseconds (the host's noise comes in bursts)
+    paired = [c for P in PS for N in (10_000, 100_000) for c in cells if c[0] == N and c[1] == P]
+    order = [c for c in cells if c[0] not in (10_000, 100_000)] + paired
+    for _ in range(repeats):
+        for N, P, _obj, fn, inner in order:
             times[(N, P)].append(time_calls(fn, 1, inner=inner, warmup=0)["median"])
     grid = []
     for N, P, obj, _fn, inner in cells:
@@ -96,10 +101,11 @@ def run(quick: bool) -> dict:
                      "seconds_per_evaluation": t, "ns_per_position": t["median"] / (N * P) * 1e9,
                      "traced_bytes": _traced(arm, session, N, pops[P])})
     cell = {(g["N"], g["P"]): g for g in grid}
-    growth = {}
+    growth, growth_of_medians = {}, {}
     for P in PS:
         a, b = cell[(10_000, P)], cell[(100_000, P)]
-        growth[f"P={P}"] = b["seconds_per_evaluation"]["median"] / a["seconds_per_evaluation"]["median"]
+        growth_of_medians[f"P={P}"] = b["seconds_per_evaluation"]["median"] / a["seconds_per_evaluation"]["median"]
+        growth[f"P={P}"] = float(np.median(np.asarray(times[(100_000, P)]) / np.asarray(times[(10_000, P)])))
     # memory: the build is O(N) (nothing in it knows P), the evaluate O(P) (scratch of P rows);
     # an N x P term would show as evaluate memory that grows with N at fixed P
     build = {N: cell[(N, PS[0])]["traced_bytes"]["build_peak"] for N in NS}
@@ -119,10 +125,12 @@ def run(quick: bool) -> dict:
     linear_mem = build_growth <= GROWTH_TARGET and ev_n_growth <= 1.1
     res = {"Ns": list(NS), "Ps": list(PS), "repeats": repeats, "numba_threads": numba.get_num_threads(),
            "session": "tiled from sample_sessions/paper-table2.h5 (own hole labels; 10 groups, 45 pairs)",
-           "grid": grid, "growth_N100000_over_N10000": growth, "memory": mem}
+           "grid": grid, "growth_N100000_over_N10000": growth,
+           "growth_N100000_over_N10000_ratio_of_medians": growth_of_medians, "memory": mem}
     res["targets"] = {
-        "linear_growth": target(f"N=100,000 <= {GROWTH_TARGET:g}x N=10,000 per evaluation (worst P)", worst,
-                                worst <= GROWTH_TARGET, unit="x", per_P=growth),
+        "linear_growth": target(f"N=100,000 <= {GROWTH_TARGET:g}x N=10,000 per evaluation (worst P; median "
+                                "of back-to-back pairs)", worst, worst <= GROWTH_TARGET, unit="x", per_P=growth,
+                                ratio_of_medians=growth_of_medians),
         "memory_linear": target("memory O(N+P): build peak N=1e5/N=1e4 <= 12x; evaluate peak (P=1000) "
                                 "N=1e5/N=100 <= 1.1x",
                                 f"{build_growth:.2f}x, {ev_n_growth:.3f}x", linear_mem,
@@ -150,7 +158,9 @@ def render(res: dict) -> str:
     out = [table(f"2. scaling: time per population evaluation ({res['repeats']} repeats, "
                  f"{res['numba_threads']} threads; {res['session']}; tracemalloc peaks)", header, rows)]
     m = res["memory"]
-    rows = [[f"time N=100,000 / N=10,000, {k}", f"{v:.2f}x"] for k, v in res["growth_N100000_over_N10000"].items()]
+    gm = res["growth_N100000_over_N10000_ratio_of_medians"]
+    rows = [[f"time N=100,000 / N=10,000, {k} (median of pairs; ratio of medians)", f"{v:.2f}x; {gm[k]:.2f}x"]
+            for k, v in res["growth_N100000_over_N10000"].items()]
     rows += [["build peak, bytes per sample (N=100,000)", f"{m['bytes_per_sample_build_peak']['100000']:.1f}"],
              ["kept by the Objective, bytes per sample", f"{m['bytes_per_sample_kept']:.1f}"],
              ["evaluate peak, bytes per individual (P=1,000)",
