@@ -87,7 +87,8 @@ def run(quick: bool) -> dict:
     times = {(N, P): [] for N, P, *_ in cells}
     # the repeats of a cell are spread over the whole section; within a repeat the N=10,000 and
     # N=100,000 cells of one P run back to back, so that each repeat gives a growth ratio of two
-    # timings taken in the same few tens of milliseconds (the host's noise comes in bursts)
+    # timings taken within a fraction of a second of each other (the host's noise comes in bursts
+    # of seconds)
     paired = [c for P in PS for N in (10_000, 100_000) for c in cells if c[0] == N and c[1] == P]
     order = [c for c in cells if c[0] not in (10_000, 100_000)] + paired
     for _ in range(repeats):

@@ -19,17 +19,22 @@ separate what the stack costs from what ccmma adds.
 from __future__ import annotations
 
 import gc
-from pathlib import Path
-from typing import Annotated
 
-import h5py
-import numpy as np
-import typer
-import yaml
-from numba import njit, prange
-from rich.console import Console
-from rich.table import Table
-from scipy.optimize import least_squares  # noqa: F401  (the polish's dependency, imported as ccmma must)
+# before the imports: ccmma sets it before numba, scipy and h5py load (typer, rich and numpy come
+# first there), so setting it earlier here can only make the floor cheaper, never ccmma look better
+gc.set_threshold(50_000, *gc.get_threshold()[1:])
+
+from pathlib import Path  # noqa: E402
+from typing import Annotated  # noqa: E402
+
+import h5py  # noqa: E402
+import numpy as np  # noqa: E402
+import typer  # noqa: E402
+import yaml  # noqa: E402
+from numba import njit, prange  # noqa: E402
+from rich.console import Console  # noqa: E402
+from rich.table import Table  # noqa: E402
+from scipy.optimize import least_squares  # noqa: E402, F401  (the polish's dependency, as ccmma's)
 
 app = typer.Typer(add_completion=False)
 
@@ -62,7 +67,6 @@ def other():
 
 
 if __name__ == "__main__":
-    gc.set_threshold(50_000, *gc.get_threshold()[1:])
     try:
         app()
     finally:

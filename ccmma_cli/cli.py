@@ -615,18 +615,21 @@ def _render_plan(rep: dict) -> None:
 
 
 def main() -> None:
-    """The console script (`ccmma`, `python -m ccmma_cli`); tests call `app` instead."""
-    # A command's first moments import numba, scipy and h5py: about a million new objects, few of
-    # them garbage. The default young-generation threshold (700 allocations) runs the collector
-    # thousands of times over them (about 0.05 s of a warm `calibrate`); collecting every 50,000
-    # allocations still bounds the garbage and spares most of those passes.
+    """The console script (`ccmma`, `python -m ccmma_cli`; the subprocess tests go through it, the
+    CliRunner tests call `app`)."""
+    # A command's first moments import numba, scipy and h5py: some 150,000 objects that the
+    # collector tracks, few of them garbage. The default young-generation threshold (700
+    # allocations) runs the collector over and over while they are created (about 0.05 s of a warm
+    # `calibrate`); collecting every 50,000 allocations still bounds the garbage and spares most
+    # of those passes.
     gc.set_threshold(50_000, *gc.get_threshold()[1:])
     try:
         app()
     finally:
-        # The interpreter's last cyclic garbage collections walk the million-odd objects that
-        # numpy, numba, scipy and h5py created: about 0.15 s of a warm `calibrate`, more than the
-        # calibration itself. By now every output is written, closed and committed, and the
+        # The interpreter's last cyclic garbage collections walk the ~150,000 tracked objects that
+        # numpy, numba, scipy and h5py created, and tear them down: about 0.15 s of a warm
+        # `calibrate`, more than the calibration itself. By now every output is written, closed
+        # and committed (nothing of ccmma's relies on a finalizer), and the
         # standard streams are flushed at exit either way, so move those objects to the permanent
         # generation, which the collector skips; the operating system reclaims the memory.
         gc.freeze()

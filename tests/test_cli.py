@@ -202,6 +202,12 @@ def test_scipy_optimize_is_imported_only_when_the_polish_runs(tmp_path):
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines()[0] == "False"
     assert r.stderr.strip().splitlines()[-1] == "False", r.stderr
+    for args in (["verify", str(tmp_path / "np.yaml")], ["inspect", str(PAPER)]):
+        code = ("import sys\nfrom ccmma_cli.cli import main\nsys.argv = ['ccmma'] + sys.argv[1:]\n"
+                "try:\n    main()\nfinally:\n    print('scipy.optimize' in sys.modules, file=sys.stderr)\n")
+        r = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        assert r.stderr.strip().splitlines()[-1] == "False", (args, r.stderr)
     r = subprocess.run([sys.executable, "-m", "ccmma_cli", "calibrate", str(PAPER), "-o", str(tmp_path / "p"), "-q"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
