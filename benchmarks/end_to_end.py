@@ -19,7 +19,7 @@ Subprocesses of the same interpreter (sys.executable), from the repository root:
   typing registries and imports scipy.linalg, typer imports pydantic to coerce options, and
   `import scipy` is lazy: the baseline statement includes none of these. It alternates with the
   others, after its own untimed warm-up.
-The spec's target (warm <= 1.5x the imports) is below that floor: the floor alone is about 2.2x
+The spec's target (warm <= 1.5x the imports) is below that floor: the floor alone is about 2.3x
 the imports on this machine. The benchmark reports the spec's ratio as its target and, as the
 proposed replacement, what ccmma adds above the floor against the spec's own allowance for it:
 warm - floor <= (1.5 - 1) x imports (docs/DESIGN.md, "Start-up time").
