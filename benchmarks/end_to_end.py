@@ -75,13 +75,18 @@ print(json.dumps({"imports_and_setup_s": t1 - t0, "first_evaluate_s": t2 - t1, "
 """
 
 
-def _timed_run(cmd: list[str], env: dict | None = None) -> float:
+def _run(cmd: list[str], env: dict | None = None) -> tuple[float, str]:
+    """Wall seconds and stdout of one subprocess from the repository root; a failure raises."""
     t0 = time.perf_counter()
     r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     dt = time.perf_counter() - t0
     if r.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({r.returncode}): {r.stderr.strip()[-500:]}")
-    return dt
+    return dt, r.stdout
+
+
+def _timed_run(cmd: list[str], env: dict | None = None) -> float:
+    return _run(cmd, env)[0]
 
 
 def run(quick: bool) -> dict:
@@ -173,9 +178,9 @@ def run(quick: bool) -> dict:
             f"calibrate warm - a bare CLI on the same stack (stack_floor_cli.py) <= {WARM_RATIO_TARGET - 1:g}x "
             "the imports, same run", added, added <= allowance, unit="s", allowance_s=allowance, warm_s=warm_m,
             stack_floor_s=floor_m, imports_s=imp_m, proposed=True,
-            why="the spec's baseline omits numba's per-process set-up and typer's option coercion: the bare "
-                f"CLI alone is {floor_m / imp_m:.2f}x the imports in this run; this keeps the spec's allowance "
-                "for ccmma's own work and puts it on top of that floor"),
+            why="the spec's baseline omits numba's per-process set-up, scipy.optimize (`import scipy` is lazy) "
+                f"and typer's option coercion: the bare CLI alone is {floor_m / imp_m:.2f}x the imports in this "
+                "run; this keeps the spec's allowance for ccmma's own work and puts it on top of that floor"),
         "cold_compile": target(f"cold compile (cold - warm) <= {COLD_TARGET_S:g} s", c,
                                c <= COLD_TARGET_S, unit="s"),
     }
@@ -183,12 +188,8 @@ def run(quick: bool) -> dict:
 
 
 def _phases(cmd: list[str], env: dict) -> dict:
-    t0 = time.perf_counter()
-    r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
-    wall = time.perf_counter() - t0
-    if r.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} failed ({r.returncode}): {r.stderr.strip()[-500:]}")
-    out = json.loads(r.stdout.strip().splitlines()[-1])
+    wall, stdout = _run(cmd, env)
+    out = json.loads(stdout.strip().splitlines()[-1])
     out["interpreter_start_and_exit"] = wall - out["total_in_process"]
     out["process_wall"] = wall
     return out

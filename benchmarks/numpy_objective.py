@@ -22,20 +22,12 @@ from __future__ import annotations
 import numpy as np
 
 from ccmma_cli.objective import Objective
+from ccmma_cli.reference import mdh_closed_form
 
 
 def mdh_constant(nominal_row, error_row) -> np.ndarray:
     """C = Rz(theta) Tz(d) Tx(l) Rx(alpha) Ry(beta) of the actual parameters (Eq. 1), (4, 4)."""
-    l, d, a, b, th = (nominal_row + error_row)
-    ct, st = np.cos(th), np.sin(th)
-    ca, sa = np.cos(a), np.sin(a)
-    cb, sb = np.cos(b), np.sin(b)
-    return np.array([
-        [ct * cb - st * sa * sb, -st * ca, ct * sb + st * sa * cb, l * ct],
-        [st * cb + ct * sa * sb, ct * ca, st * sb - ct * sa * cb, l * st],
-        [-ca * sb, sa, ca * cb, d],
-        [0.0, 0.0, 0.0, 1.0],
-    ])
+    return mdh_closed_form(*(nominal_row + error_row))
 
 
 def mdh_constants_population(nominal: np.ndarray, errors: np.ndarray) -> np.ndarray:
