@@ -185,31 +185,33 @@ def test_json_is_strict_when_a_statistic_is_undefined(tmp_path):
     assert "only one hole" in " ".join(r.output.split())
 
 
+# Runs `ccmma ARGS` through the console script's main() in a fresh interpreter and reports whether
+# scipy.optimize was loaded after ccmma's modules were imported (stdout) and after the command (stderr).
+_SCIPY_OPTIMIZE_PROBE = (
+    "import sys\n"
+    "import ccmma_cli.cli, ccmma_cli.calibration, ccmma_cli.verify, ccmma_cli.session, ccmma_cli.result\n"
+    "print('scipy.optimize' in sys.modules)\n"
+    "sys.argv = ['ccmma'] + sys.argv[1:]\n"
+    "try:\n"
+    "    ccmma_cli.cli.main()\n"
+    "finally:\n"
+    "    print('scipy.optimize' in sys.modules, file=sys.stderr)\n")
+
+
+def _scipy_optimize_loaded(*args: str) -> tuple[str, str]:
+    r = subprocess.run([sys.executable, "-c", _SCIPY_OPTIMIZE_PROBE, *args], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, (args, r.stderr)
+    return r.stdout.splitlines()[0], r.stderr.strip().splitlines()[-1]
+
+
 def test_scipy_optimize_is_imported_only_when_the_polish_runs(tmp_path):
     """Start-up (docs/DESIGN.md): scipy.optimize takes ~0.12 s to import, so the modules behind
     verify, inspect and calibrate --no-polish must not import it; the polish itself does."""
-    code = ("import sys\n"
-            "import ccmma_cli.cli, ccmma_cli.calibration, ccmma_cli.verify, ccmma_cli.session, ccmma_cli.result\n"
-            "print('scipy.optimize' in sys.modules)\n"
-            "from ccmma_cli.cli import main\n"
-            "sys.argv = ['ccmma', 'calibrate', sys.argv[1], '-o', sys.argv[2], '-q', '--no-polish']\n"
-            "try:\n"
-            "    main()\n"
-            "finally:\n"
-            "    print('scipy.optimize' in sys.modules, file=sys.stderr)\n")
-    r = subprocess.run([sys.executable, "-c", code, str(PAPER), str(tmp_path / "np")], capture_output=True,
-                       text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.splitlines()[0] == "False"
-    assert r.stderr.strip().splitlines()[-1] == "False", r.stderr
+    assert _scipy_optimize_loaded("calibrate", str(PAPER), "-o", str(tmp_path / "np"), "-q",
+                                  "--no-polish") == ("False", "False")
     for args in (["verify", str(tmp_path / "np.yaml")], ["inspect", str(PAPER)]):
-        code = ("import sys\nfrom ccmma_cli.cli import main\nsys.argv = ['ccmma'] + sys.argv[1:]\n"
-                "try:\n    main()\nfinally:\n    print('scipy.optimize' in sys.modules, file=sys.stderr)\n")
-        r = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120)
-        assert r.returncode == 0, r.stderr
-        assert r.stderr.strip().splitlines()[-1] == "False", (args, r.stderr)
-    r = subprocess.run([sys.executable, "-m", "ccmma_cli", "calibrate", str(PAPER), "-o", str(tmp_path / "p"), "-q"],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
+        assert _scipy_optimize_loaded(*args) == ("False", "False"), args
+    assert _scipy_optimize_loaded("calibrate", str(PAPER), "-o", str(tmp_path / "p"), "-q") == ("False", "True")
     doc = yaml.safe_load((tmp_path / "p.yaml").read_text())
     assert doc["optimizer"]["polish"]["evaluations"] > 0      # the polish did run, with its import
