@@ -8,6 +8,7 @@ the nominal table: actual = nominal + E.
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -252,17 +253,61 @@ def resolve_config(name_or_path: str | os.PathLike, kind: str = "arm") -> Path:
                       fix=f"give a path to a YAML file or one of: {', '.join(known) or 'none found'}")
 
 
+class _StrictLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a key given twice in one mapping (YAML keeps the last one
+    silently: a duplicated tolerance in a golden file would simply vanish) and reads numbers the
+    way YAML 1.2 and people do: `1e-5` is a float (YAML 1.1 makes it a string)."""
+
+
+def _construct_mapping(loader, node, deep=False):
+    seen = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        try:
+            first = seen.setdefault(key, key_node.start_mark.line + 1)
+        except TypeError:           # an unhashable key: let the base constructor report it
+            continue
+        if first != key_node.start_mark.line + 1:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"the key {short_repr(key)} is given twice (lines {first} and "
+                            f"{key_node.start_mark.line + 1}); YAML would keep only the last", key_node.start_mark)
+    return yaml.SafeLoader.construct_mapping(loader, node, deep)
+
+
+_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+# copy the resolver table before adding to it: yaml.SafeLoader's own table stays as it is
+_StrictLoader.yaml_implicit_resolvers = {k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+_StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
+
+
+def parse_yaml(text: str):
+    """Safe-load YAML text with the strict rules of every ccmma reader (see _StrictLoader)."""
+    return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+
+
 def load_yaml(path: Path, error=ConfigError):
     """Safe-load a YAML file, turning every failure into `error` with the file named."""
     try:
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise error(f"cannot read the file ({exc.__class__.__name__}: {exc})", path=path) from exc
+    return parse_yaml_text(text, path, error)
+
+
+def parse_yaml_text(text: str, path, error=ConfigError):
+    """`parse_yaml`, with every failure as `error` naming the file and the line."""
     try:
-        return yaml.safe_load(text)
+        return parse_yaml(text)
     except yaml.YAMLError as exc:
-        raise error(f"not valid YAML ({str(exc).splitlines()[0]})", path=path,
-                    fix="check the indentation and quoting near the line named") from exc
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise error(f"not valid YAML{where} ({problem})", path=path,
+                    fix="check the indentation and quoting near the line named, and that no key is given twice") \
+            from exc
     except RecursionError as exc:  # thousands of nested brackets
         raise error("not a usable YAML document: it is nested too deeply", path=path,
                     fix="a config is a flat mapping of a few levels; check the file") from exc

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ccmma_cli import identify
+from ccmma_cli import aliases, checks, identify
 from ccmma_cli.arm import ArmModel
 from ccmma_cli.errors import CalibrationError
 from ccmma_cli.gsaa import Gsaa, SolverResult
@@ -49,6 +49,12 @@ class Calibration:
     excluded: tuple[dict, ...] = ()         # {index, placement, hole, error_mm} per excluded sample
     warnings: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
+    checks: tuple[checks.Check, ...] = ()   # plausibility (checks.py), in a fixed order
+    causes: tuple[str, ...] = ()            # the likely causes when a check failed
+
+    @property
+    def plausible(self) -> bool:
+        return all(c.passed for c in self.checks)
 
     @property
     def improvement(self) -> dict:
@@ -176,6 +182,18 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
             notes.append(f"outlier rejection stopped at its limit of {budget} samples "
                          f"({config.rejection.max_fraction:.0%}); more may be bad")
 
+    box_half = config.bounds.half_widths(arm.n_joints)
+
+    def fold_aliases(x):
+        # an unbounded polish may end on an equivalent table (l -> -l with theta + pi, ...): write
+        # the one nearest the box, which is the same arm (the objective is checked to agree)
+        f = aliases.fold(arm, x, box_half, lambda e: objective.evaluate(e[None, :])[0])
+        if f.changed:
+            notes.append("the fit ended on an equivalent table outside the search box; the in-box equivalent is "
+                         f"reported ({', '.join(f.moves)})")
+        return f.x
+
+    x = fold_aliases(x)
     final = identify.analyse(objective, x, config.tolerance)
     if set(final.identified) != set(start.identified):
         dropped = sorted(set(start.identified) - set(final.identified), key=arm.parameter_names.index)
@@ -187,7 +205,7 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
             notes.append(f"identifiable at the solution, added: {', '.join(added)}")
         if do_polish:
             pol = merge(pol, polish(objective, x, final.free_index, config.polish))
-            x = pol.x
+            x = fold_aliases(pol.x)
     F_final = float(objective.evaluate(x[None, :])[0])
     # every objective reported is on the samples finally used, so that they compare
     x_gsaa = zero.copy()
@@ -199,6 +217,9 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     after = objective.stats(x)
     before = objective.stats(zero)
     full_after = objective_for(np.ones(N, dtype=bool)).stats(x) if excluded_idx.size else after
+    found = checks.plausibility(arm, x, final.free_index, -box_half[final.free_index], box_half[final.free_index],
+                                before, after, objective.design)
+    causes = checks.likely_causes(found, arm, x, final.free_index, session.readings[used], session.pitch_mm)
     excluded = tuple({"index": int(i), "placement": int(session.placement[i]), "hole": int(session.hole[i]),
                       "error_mm": float(full_after.position_errors_mm[i])} for i in np.sort(excluded_idx))
     return Calibration(arm=arm, errors=x.reshape(arm.n_joints, 5), identifiability=final,
@@ -209,4 +230,4 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
                        seed=int(seed), config=config, lower=-half, upper=half,
                        wall_s=time.perf_counter() - t0, design=objective.design, used=used.copy(),
                        rejection_enabled=bool(reject), excluded=excluded, warnings=tuple(warnings),
-                       notes=tuple(notes))
+                       notes=tuple(notes), checks=found, causes=tuple(causes))

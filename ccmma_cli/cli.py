@@ -32,6 +32,8 @@ err = Console(stderr=True, highlight=False, markup=False)
 _state = {"debug": False, "quiet": False}
 QUIET = Annotated[bool, typer.Option("--quiet", "-q", help="No progress and no informational messages "
                                      "(warnings and errors still go to stderr).")]
+ALLOW_IMPLAUSIBLE = Annotated[bool, typer.Option("--allow-implausible", help="Use a calibration that failed its "
+                                                 "plausibility checks (for inspection only).")]
 
 
 def _note(message: str) -> None:
@@ -126,13 +128,15 @@ def simulate(
     """Simulate a calibration session (writes /truth) by inverse kinematics of a true arm."""
     _state["quiet"] = quiet
     with _edge():
-        from ccmma_cli.atomic import check_writable
-        from ccmma_cli.session import write_session
+        from ccmma_cli.atomic import guard, in_folder
+        from ccmma_cli.session import SESSION_KIND, write_session
         from ccmma_cli.simulate import NoiseModel, Placement, error_table, simulate_session
         if angle_unit not in ("rad", "deg"):
             raise typer.BadParameter("expected rad or deg", param_hint="--angle-unit")
-        check_writable(output, force)
         model = _arm(arm)
+        output = in_folder(output, "simulated.h5")
+        inputs = [model.source, errors if Path(errors).is_file() else None]
+        guard([(output, SESSION_KIND)], inputs, force)
         rng = np.random.default_rng(seed)
         table = error_table(errors, model, rng, scale=error_scale)
         places = [Placement.parse(p) for p in (placement or ["700,-450,0,90"])]
@@ -141,7 +145,7 @@ def simulate(
         session, truth = simulate_session(model, table, places, n_holes=holes, pitch_mm=pitch_mm,
                                           poses_per_hole=poses_per_hole, noise=noise, seed=seed,
                                           angle_unit=angle_unit)
-        write_session(output, session, truth, force=force, angle_unit=angle_unit)
+        write_session(output, session, truth, force=force, angle_unit=angle_unit, inputs=inputs)
         _note(f"wrote {output}: {session.n_samples} samples, {len(places)} placement(s), "
                   f"{holes} holes, arm {model.name}, errors '{errors}'")
 
@@ -167,6 +171,8 @@ def inspect(
         except ConfigError:
             if arm:
                 raise
+            err.print(f"note: the session's arm '{s.arm_name}' is not among the arm configs, so joints are shown "
+                      "as q1..qJ and the readings are not checked against an arm; pass --arm")
         info = describe_session(s, model)
         if as_json:
             _print_json(info)
@@ -247,6 +253,8 @@ def _render_calibration(doc: dict, yaml_path: Path, h5_path: Path) -> None:
               f"after polish {pol}; seed {o['seed']}")
     for note in o["notes"]:
         out.print(f"note: {note}")
+    passed = sum(c["verdict"] == "pass" for c in doc["checks"])
+    out.print(f"plausibility checks: {passed} of {len(doc['checks'])} passed")
     rej = doc["rejection"]
     if rej["excluded"]:
         t = Table(title=f"excluded as outliers ({len(rej['excluded'])}; rule: {rej['rule']})")
@@ -279,17 +287,19 @@ def calibrate(
     """Identify the arm's parameter errors from a session (GSAA, then Levenberg-Marquardt)."""
     _state["quiet"] = quiet
     with _edge():
-        from ccmma_cli.atomic import check_writable
+        from ccmma_cli.atomic import guard
         from ccmma_cli.calibration import calibrate as run
-        from ccmma_cli.result import default_name, output_paths, write_calibration
-        from ccmma_cli.session import read_session, session_sha256
+        from ccmma_cli.result import CALIBRATION_KIND, default_name, output_paths, write_calibration
+        from ccmma_cli.session import read_session
         from ccmma_cli.settings import load_optimizer
         name = output or default_name(session)
-        for p in output_paths(name):
-            check_writable(p, force)
+        yaml_path, h5_path = output_paths(name, default=default_name(session))
+        # refused before any work with the inputs known now; the writer checks all of them again
+        guard([(yaml_path, CALIBRATION_KIND), (h5_path, CALIBRATION_KIND)], [session, arm, config], force)
         s = read_session(session)
         model = _arm(arm or s.arm_name)
         cfg = load_optimizer(config)
+        inputs = [session, model.source, cfg.source]
         with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                       TimeElapsedColumn(), console=err, disable=quiet, transient=True) as progress:
             task = progress.add_task("GSAA", total=cfg.gsaa.generations)
@@ -297,11 +307,25 @@ def calibrate(
                       callback=_progress_callback(progress, task))
         for w in cal.warnings:
             err.print(f"warning: {w}")
-        yaml_path, h5_path, doc = write_calibration(name, cal, s, session_sha256(session), force=force)
+        yaml_path, h5_path, doc = write_calibration(yaml_path, cal, s, force=force, inputs=inputs)
         if as_json:
             _print_json(doc)
         else:
             _render_calibration(doc, yaml_path, h5_path)
+        if not cal.plausible:
+            _implausible(doc)
+            raise typer.Exit(1)
+
+
+def _implausible(doc: dict) -> None:
+    """The loud part of a failed plausibility check: which checks, the likely cause, what now."""
+    failed = [c for c in doc["checks"] if c["verdict"] != "pass"]
+    err.print("IMPLAUSIBLE: this calibration failed " + "; ".join(
+        f"{c['name']} ({c['meaning']}: {c['value']:.4g}, limit {c['limit']:.4g})" for c in failed) + ".")
+    for cause in doc["likely_causes"]:
+        err.print(f"IMPLAUSIBLE: likely cause: {cause}.")
+    err.print("IMPLAUSIBLE: the outputs are written for inspection; measure, verify and report refuse them unless "
+              "--allow-implausible.")
 
 
 # ------------------------------------------------------------------------------------ verify
@@ -334,16 +358,15 @@ def verify(
     max_spat: Annotated[float | None, typer.Option(help="Limit on the largest per-hole 2·RMS, mm.")] = None,
     spec: Annotated[Path | None, typer.Option(help="Threshold file (ccmma-thresholds YAML).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
+    allow_implausible: ALLOW_IMPLAUSIBLE = False,
     quiet: QUIET = False,
 ):
     """Apply a calibration to sessions: statistics, per-hole articulation, lengths; exit 1 if a limit fails."""
     _state["quiet"] = quiet
     with _edge():
         from ccmma_cli import verify as v
-        from ccmma_cli.result import pair_mismatch
-        cal = v.load_calibration(calibration)
-        if (mismatch := pair_mismatch(calibration)) is not None:
-            err.print(f"warning: {mismatch}")
+        from ccmma_cli.result import read_calibration
+        cal = read_calibration(calibration, allow_implausible=allow_implausible)
         limits = (v.load_thresholds(spec) if spec else v.Thresholds()).merged(v.Thresholds(
             max_position_mean, max_position_max, max_length_max, max_spat))
         loaded = []
@@ -392,6 +415,12 @@ def regress(
             def report(i, n, name):
                 progress.update(task, completed=i, total=n, description=f"calibrating {name}")
             rows = run(folder, update=update, progress=report)
+        for r in rows:
+            if r.get("skipped"):
+                _note(f"note: skipped {r['session']}: {r['skipped']}")
+            elif r.get("note"):
+                err.print(f"warning: {r['note']}")
+        rows = [r for r in rows if not r.get("skipped")]
         if not rows:
             raise ConfigError("no session in this folder has a golden file (NAME.expected.yaml)", path=folder,
                               fix="create them with 'ccmma regress DIR --update'")
@@ -405,7 +434,7 @@ def regress(
                 bad = [c for c in r["checks"] if not c["ok"]]
                 detail = "; ".join(f"{c['name']}: got {c['got']!r}, expected {c['expected']!r} "
                                    f"(rtol {c['rtol']:g}, atol {c['atol']:g})" if c["expected"] is not None
-                                   else f"{c['name']} changed" for c in bad)
+                                   else f"{c['name']} failed" for c in bad)
                 t.add_row(Path(r["session"]).name, str(len(r["checks"])),
                           "updated" if r["updated"] else ("ok" if r["ok"] else "FAIL"), detail)
             out.print(t)
@@ -440,15 +469,17 @@ def import_csv(
     """Convert a CSV angle log into a session file (ccmma-session v1)."""
     _state["quiet"] = quiet
     with _edge():
-        from ccmma_cli.atomic import check_writable
+        from ccmma_cli.atomic import guard, in_folder
         from ccmma_cli.csvlog import read_csv_log, resolve_delimiter
-        from ccmma_cli.session import write_session
+        from ccmma_cli.session import SESSION_KIND, write_session
         _check_angle_unit(angle_unit)
-        check_writable(output, force)
         model = _arm(arm)
+        output = in_folder(output, Path(log).stem + ".h5")
+        inputs = [log, model.source]
+        guard([(output, SESSION_KIND)], inputs, force)
         s = read_csv_log(log, model, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
                          decimal=decimal, pitch_mm=pitch_mm, n_holes=holes)
-        write_session(output, s, force=force, angle_unit=angle_unit)
+        write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs)
         _note(f"wrote {output}: {s.n_samples} samples, {len(np.unique(s.placement))} placement(s), "
                   f"{s.n_holes} holes at {s.pitch_mm:g} mm, arm {model.name}, angles in {angle_unit}")
 
@@ -484,23 +515,26 @@ def measure(
     delimiter: Annotated[str | None, typer.Option(help="CSV logs: cell delimiter (default ',', or ';' with "
                                                        "--decimal ,; 'tab' for a tab).")] = None,
     decimal: Annotated[str, typer.Option(help="CSV logs: decimal mark, . or ,")] = ".",
+    allow_implausible: ALLOW_IMPLAUSIBLE = False,
     quiet: QUIET = False,
 ):
     """Calibrated probe coordinates (mm, base frame) of every sample of a log, written as CSV."""
     _state["quiet"] = quiet
     with _edge():
         from ccmma_cli import measure as m
-        from ccmma_cli.atomic import check_writable
+        from ccmma_cli.atomic import guard, in_folder
         from ccmma_cli.csvlog import resolve_delimiter
-        from ccmma_cli.verify import load_calibration
+        from ccmma_cli.result import output_paths, read_calibration
         _check_angle_unit(angle_unit)
-        check_writable(output, force)
-        cal = load_calibration(calibration)
+        output = in_folder(output, Path(log).stem + ".points.csv")
+        inputs = [*output_paths(Path(calibration).with_suffix("")), log]
+        guard([(output, m.POINTS_KIND)], inputs, force)
+        cal = read_calibration(calibration, allow_implausible=allow_implausible)
         data = m.load_log(log, cal, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
                           decimal=decimal)
         points = m.measure_points(cal, data.readings)
         env = m.envelope(points) if envelope else None
-        columns = m.write_points(output, points, data.extra, force=force)
+        columns = m.write_points(output, points, data.extra, force=force, inputs=inputs)
         if as_json:
             doc = {"calibration": str(calibration), "log": str(log), "arm": cal.arm.name,
                    "n_points": int(points.shape[0]), "output": str(output), "columns": list(columns)}
@@ -522,6 +556,7 @@ def report(
     sessions: Annotated[list[Path] | None, typer.Argument(help="More sessions to verify in the report.")] = None,
     force: Annotated[bool, typer.Option(help="Replace an existing report folder.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report's paths and tables as JSON.")] = False,
+    allow_implausible: ALLOW_IMPLAUSIBLE = False,
     quiet: QUIET = False,
 ):
     """Figures (errors before/after, hole deviations, lengths, convergence, identified errors) and an HTML page."""
@@ -530,7 +565,7 @@ def report(
         from ccmma_cli.report import make_report
         status = err.status("drawing the report") if not quiet else contextlib.nullcontext()
         with status:
-            rep = make_report(calibration, output, force=force, sessions=sessions)
+            rep = make_report(calibration, output, force=force, sessions=sessions, allow_implausible=allow_implausible)
         if as_json:
             _print_json(rep)
         else:

@@ -300,8 +300,9 @@ def write_csv_log(path: str | os.PathLike, session: Session, arm: ArmModel, angl
                   delimiter: str = ",", force: bool = False) -> Path:
     """The inverse of read_csv_log: a header (hole, placement, [time], joint names) and one row
     per sample, revolute columns in `angle_unit`, floats written repr-exact. Atomic."""
-    from ccmma_cli.atomic import atomic_output
+    from ccmma_cli.atomic import Kind, atomic_output
     target = str(path)
+    kind = Kind("CSV log with a 'hole' column", lambda p: _first_line(p).startswith("hole"))
     if angle_unit not in ANGLE_UNITS:
         raise SessionError(f"expected an angle unit rad or deg, found {angle_unit!r}", path=target,
                            field="angle_unit", fix="Use 'rad' or 'deg'")
@@ -313,7 +314,7 @@ def write_csv_log(path: str | os.PathLike, session: Session, arm: ArmModel, angl
     if angle_unit == "deg":
         readings[:, arm.revolute] = np.rad2deg(readings[:, arm.revolute])
     names = ["hole", "placement"] + (["time"] if session.time_s is not None else []) + list(arm.joint_names)
-    with atomic_output(path, force) as tmp:
+    with atomic_output(path, kind, force) as tmp:
         with open(tmp, "w", encoding="utf-8", newline="") as fh:
             w = csv.writer(fh, delimiter=delimiter, lineterminator="\n")
             w.writerow(names)
@@ -324,3 +325,11 @@ def write_csv_log(path: str | os.PathLike, session: Session, arm: ArmModel, angl
                 row += [repr(float(v)) for v in readings[i]]
                 w.writerow(row)
     return Path(path)
+
+
+def _first_line(path) -> str:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return fh.readline(200)
+    except (OSError, UnicodeDecodeError):
+        return ""

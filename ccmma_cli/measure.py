@@ -11,9 +11,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from ccmma_cli.atomic import Kind
 from ccmma_cli.errors import CalibrationError, SessionError
 from ccmma_cli.kinematics import positions
-from ccmma_cli.verify import CalibrationModel
+from ccmma_cli.result import CalibrationModel
 
 HDF5_SUFFIXES = (".h5", ".hdf5")
 AXES = ("x", "y", "z")
@@ -132,15 +133,31 @@ def _cell(name: str, value) -> str:
     return str(int(value)) if name in ("hole", "placement") else repr(float(value))
 
 
+POINTS_HEADER = "sample,x_mm,y_mm,z_mm"
+
+
+def is_points_file(path: Path) -> bool:
+    """A CSV written by `ccmma measure` (its header): what --force may replace with points."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return fh.readline(200).startswith(POINTS_HEADER)
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+POINTS_KIND = Kind("points file written by ccmma measure", is_points_file)
+
+
 def write_points(path: str | os.PathLike, points: np.ndarray, extra: dict | None = None,
-                 force: bool = False) -> tuple[str, ...]:
+                 force: bool = False, inputs=()) -> tuple[str, ...]:
     """POINTS.csv, atomically: sample (0-based), x_mm, y_mm, z_mm and the extra columns
-    (hole, placement, time, those given); floats repr-exact. Returns the header."""
+    (hole, placement, time, those given); floats repr-exact. Returns the header. `inputs` are
+    never overwritten (atomic.guard)."""
     from ccmma_cli.atomic import atomic_output
     p = np.asarray(points, dtype=np.float64)
     extra = {k: np.asarray(v) for k, v in (extra or {}).items()}
     names = ("sample", "x_mm", "y_mm", "z_mm", *extra)
-    with atomic_output(path, force) as tmp:
+    with atomic_output(path, POINTS_KIND, force, inputs) as tmp:
         with open(tmp, "w", encoding="utf-8", newline="") as fh:
             w = csv.writer(fh, lineterminator="\n")
             w.writerow(names)

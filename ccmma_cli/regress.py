@@ -12,7 +12,13 @@ Golden file (`ccmma-expected` v1):
       errors.l2: {value: 0.1615, rtol: 0.02, atol: 0.0001}
 
 Comparisons are never bitwise: a rebuilt numba, another BLAS or a reordered sum may move the
-last digits, not the calibration.
+last digits, not the calibration. A calibration that fails its plausibility checks fails its row.
+
+What a person writes is kept by `--update`: the optional `notes:` field (any text or mapping)
+and the comment block at the top of the file; other comments are dropped, and the run says how
+many. `--update` reads and checks every golden file and calibrates every session before it
+writes any file, so a bad file or a failing calibration leaves all of them as they were.
+`.h5` files that are not sessions (a NAME.calib.h5 beside them) are skipped with a note.
 """
 
 from __future__ import annotations
@@ -25,13 +31,13 @@ import numpy as np
 import yaml
 
 from ccmma_cli.arm import FIELDS, finite_float, load_arm, load_yaml
-from ccmma_cli.atomic import atomic_output
+from ccmma_cli.atomic import Kind, atomic_output
 from ccmma_cli.calibration import calibrate
 from ccmma_cli.errors import ConfigError
-from ccmma_cli.result import build_document, plain
-from ccmma_cli.session import read_session, session_sha256
+from ccmma_cli.result import CalibrationModel, build_document, plain
+from ccmma_cli.session import is_session_file, read_session
 from ccmma_cli.settings import load_optimizer
-from ccmma_cli.verify import CalibrationModel, verify_session
+from ccmma_cli.verify import verify_session
 
 EXPECTED_FORMAT = "ccmma-expected"
 STAT_RTOL, STAT_ATOL_MM = 0.02, 2e-5
@@ -42,12 +48,22 @@ def golden_path(session_path: Path) -> Path:
     return session_path.with_name(session_path.stem + ".expected.yaml")
 
 
-def measure(session_path: Path, recipe: dict) -> tuple[dict, dict, list[str]]:
-    """Calibrate and verify one session: (values, uncertainties, identified names)."""
+def _is_golden(path: Path) -> bool:
+    try:
+        return isinstance(doc := load_yaml(path), dict) and doc.get("format") == EXPECTED_FORMAT
+    except ConfigError:
+        return False
+
+
+GOLDEN_KIND = Kind("ccmma golden file", _is_golden)
+
+
+def measure(session_path: Path, recipe: dict) -> tuple[dict, dict, list[str], bool]:
+    """Calibrate and verify one session: (values, uncertainties, identified names, plausible)."""
     session = read_session(session_path)
     arm = load_arm(recipe.get("arm") or session.arm_name)
     cal = calibrate(arm, session, load_optimizer(recipe.get("config")), seed=int(recipe.get("seed", 0)))
-    doc = build_document(cal, session, session_sha256(session_path))
+    doc = build_document(cal, session, session.sha256)
     report = verify_session(CalibrationModel(arm=arm, errors=cal.errors, document=doc, source="<memory>"), session)
     values = {}
     for stage in ("before", "after"):
@@ -62,7 +78,7 @@ def measure(session_path: Path, recipe: dict) -> tuple[dict, dict, list[str]]:
             if name in cal.uncertainty:
                 values[f"errors.{name}"] = float(cal.errors[j, k])
     sigmas = {f"errors.{k}": v for k, v in cal.uncertainty.items()}
-    return plain(values), sigmas, list(cal.identifiability.identified)
+    return plain(values), sigmas, list(cal.identifiability.identified), cal.plausible
 
 
 def _default_tolerance(name: str, sigmas: dict) -> dict:
@@ -78,7 +94,7 @@ def read_golden(path: Path) -> dict:
     if not isinstance(doc, dict) or doc.get("format") != EXPECTED_FORMAT or doc.get("format_version") != 1:
         raise ConfigError(f"expected format '{EXPECTED_FORMAT}' version 1", path=path, field="format",
                           fix="regenerate it with 'ccmma regress DIR --update'")
-    allowed = {"format", "format_version", "calibrate", "identified", "values"}
+    allowed = {"format", "format_version", "calibrate", "identified", "values", "notes"}
     unknown = sorted(set(doc) - allowed)
     if unknown:
         raise ConfigError(f"unknown key; allowed: {sorted(allowed)}", path=path, field=unknown[0])
@@ -116,8 +132,8 @@ class Check:
     ok: bool
 
 
-def compare(golden: dict, values: dict, identified: list[str]) -> list[Check]:
-    checks = []
+def compare(golden: dict, values: dict, identified: list[str], plausible: bool = True) -> list[Check]:
+    checks = [Check("plausible", None, None, 0.0, 0.0, bool(plausible))]
     expected_set = golden.get("identified")
     if expected_set is not None:
         same = set(expected_set) == set(identified)
@@ -130,39 +146,74 @@ def compare(golden: dict, values: dict, identified: list[str]) -> list[Check]:
     return checks
 
 
+def _kept_text(path: Path) -> tuple[str, int]:
+    """The comment block at the top of a golden file (kept by --update) and the number of other
+    comment lines (dropped)."""
+    if not path.is_file():
+        return "", 0
+    lines = path.read_text(encoding="utf-8").splitlines()
+    head = 0
+    while head < len(lines) and (not lines[head].strip() or lines[head].lstrip().startswith("#")):
+        head += 1
+    dropped = sum(1 for line in lines[head:] if line.lstrip().startswith("#") or " #" in line)
+    block = "\n".join(lines[:head]).strip("\n")
+    return (block + "\n" if block else ""), dropped
+
+
+def _updated(golden: dict, recipe: dict, values: dict, sigmas: dict, identified: list[str]) -> dict:
+    old = golden.get("values") or {}
+    new_values = {}
+    for name, v in values.items():
+        tol = {k: old[name][k] for k in ("rtol", "atol")} if name in old else _default_tolerance(name, sigmas)
+        new_values[name] = {"value": v, **tol}
+    doc = {"format": EXPECTED_FORMAT, "format_version": 1,
+           "calibrate": {"seed": int(recipe.get("seed", 0)), "config": recipe.get("config"), "arm": recipe.get("arm")}}
+    if "notes" in golden:
+        doc["notes"] = golden["notes"]
+    doc.update({"identified": identified, "values": new_values})
+    return doc
+
+
 def regress(folder: str | os.PathLike, update: bool = False, progress=None) -> list[dict]:
     """One row per session with a golden file (with --update: per session; goldens are
-    rewritten or created, tolerances kept)."""
+    rewritten or created, tolerances and notes kept), plus a `skipped` row per .h5 file that
+    is not a session."""
     folder = Path(folder)
     if not folder.is_dir():
         raise ConfigError("not a folder", path=folder, fix="give the folder that holds the sessions")
-    rows = []
+    rows, pending = [], []
     # a writer killed mid-write leaves a .ccmma-tmp-* file: never a session, nor any hidden file
-    sessions = sorted(p for p in folder.glob("*.h5") if not p.name.startswith("."))
+    candidates = sorted(p for p in folder.glob("*.h5") if not p.name.startswith("."))
+    sessions = []
+    for path in candidates:
+        if is_session_file(path):
+            sessions.append(path)
+        else:
+            rows.append({"session": str(path), "golden": None, "ok": True, "checks": [], "updated": False,
+                         "failed": [], "skipped": "not a ccmma session file (a calibration's NAME.h5?)"})
+    # every golden file is read and checked before anything is calibrated or written
+    goldens = {p: read_golden(golden_path(p)) for p in sessions if golden_path(p).is_file()}
     for i, path in enumerate(sessions):
         gpath = golden_path(path)
         if progress is not None:
             progress(i, len(sessions), path.name)
-        if not gpath.is_file() and not update:
+        if path not in goldens and not update:
             continue
-        golden = read_golden(gpath) if gpath.is_file() else {"calibrate": {"seed": 0}, "values": {}}
+        golden = goldens.get(path, {"calibrate": {"seed": 0}, "values": {}})
         recipe = golden.get("calibrate") or {"seed": 0}
-        values, sigmas, identified = measure(path, recipe)
+        values, sigmas, identified, plausible = measure(path, recipe)
+        row_note = None
         if update:
-            old = golden.get("values") or {}
-            new_values = {}
-            for name, v in values.items():
-                tol = {k: old[name][k] for k in ("rtol", "atol")} if name in old else _default_tolerance(name, sigmas)
-                new_values[name] = {"value": v, **tol}
-            doc = {"format": EXPECTED_FORMAT, "format_version": 1,
-                   "calibrate": {"seed": int(recipe.get("seed", 0)), "config": recipe.get("config"),
-                                 "arm": recipe.get("arm")},
-                   "identified": identified, "values": new_values}
-            with atomic_output(gpath, force=True) as tmp:
-                tmp.write_text(yaml.safe_dump(plain(doc), sort_keys=False), encoding="utf-8")
-            golden = doc
-        checks = compare(golden, values, identified)
+            golden = _updated(golden, recipe, values, sigmas, identified)
+            header, dropped = _kept_text(gpath)
+            pending.append((gpath, header + yaml.safe_dump(plain(golden), sort_keys=False)))
+            if dropped:
+                row_note = f"{dropped} comment line(s) inside {gpath.name} were not kept (write them under notes:)"
+        checks = compare(golden, values, identified, plausible)
         rows.append({"session": str(path), "golden": str(gpath), "ok": all(c.ok for c in checks),
                      "checks": [c.__dict__ for c in checks], "updated": update,
-                     "failed": [c.name for c in checks if not c.ok]})
+                     "failed": [c.name for c in checks if not c.ok], "note": row_note})
+    for gpath, text in pending:          # only now that every session calibrated
+        with atomic_output(gpath, GOLDEN_KIND, force=True) as tmp:
+            tmp.write_text(text, encoding="utf-8")
     return rows

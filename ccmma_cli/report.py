@@ -35,7 +35,7 @@ from ccmma_cli.arm import FIELD_UNITS
 from ccmma_cli.atomic import TEMP_PREFIX, check_folder
 from ccmma_cli.errors import CcmmaError, OutputError
 from ccmma_cli.objective import Design, ErrorStats, Summary
-from ccmma_cli.result import CALIBRATION_FORMAT, plain, read_document
+from ccmma_cli.result import CALIBRATION_FORMAT, plain, read_calibration
 
 INSTALL_HINT = ("install the optional plot extra: pip install 'ccmma[plot]' (in a checkout: "
                 ".venv/bin/python -m pip install -e '.[plot]')")
@@ -122,13 +122,13 @@ def _labels_from_arrays(before: ErrorStats, after: ErrorStats, counts: np.ndarra
 def _labels_from_session(doc: dict, used: np.ndarray, placement: np.ndarray, hole: np.ndarray) -> np.ndarray | None:
     """Each used sample's group from the session the calibration was fitted on, when it is
     still there and unchanged."""
-    from ccmma_cli.session import read_session, session_sha256
+    from ccmma_cli.session import read_session
     info = doc.get("session") or {}
     path = info.get("path")
-    if not path or not Path(path).is_file() or session_sha256(path) != info.get("sha256"):
+    if not path or not Path(path).is_file():
         return None
     s = read_session(path)
-    if s.n_samples != used.shape[0]:
+    if s.sha256 != info.get("sha256") or s.n_samples != used.shape[0]:
         return None
     keys = {(int(p), int(h)): g for g, (p, h) in enumerate(zip(placement, hole, strict=True))}
     try:
@@ -138,15 +138,16 @@ def _labels_from_session(doc: dict, used: np.ndarray, placement: np.ndarray, hol
         return None
 
 
-def load_fitted(path: str | os.PathLike) -> Fitted:
-    """Read a calibration NAME.h5 (written by `ccmma calibrate`) for the report."""
+def load_fitted(path: str | os.PathLike, allow_implausible: bool = False) -> Fitted:
+    """Read a calibration NAME.h5 (written by `ccmma calibrate`) for the report, through the one
+    calibration reader (pair agreement, plausibility)."""
     path = Path(path)
     if path.suffix in (".yaml", ".yml") and path.with_suffix(".h5").is_file():
         path = path.with_suffix(".h5")      # NAME.yaml -> its NAME.h5, which holds the arrays
     if path.suffix != ".h5":
         raise ReportError("the report reads the calibration's HDF5 file (NAME.h5), which holds the arrays",
                           path=path, fix=f"give {path.with_suffix('.h5').name} instead")
-    doc = read_document(path)
+    doc = read_calibration(path, allow_implausible=allow_implausible).document
     try:
         with h5py.File(path, "r") as f:
             before, after = _stats(f["stats/before"]), _stats(f["stats/after"])
@@ -204,35 +205,97 @@ def fitted_tables(fit: Fitted) -> dict:
 
 # ---------------------------------------------------------------------------------- the output
 
-def _check_out_dir(out_dir: Path, force: bool) -> None:
-    if out_dir.exists() or out_dir.is_symlink():
+MARKER = ".ccmma-report"          # in every report folder: what ccmma wrote there
+MARKER_FORMAT = "ccmma-report"
+
+
+def _planned_files() -> list[str]:
+    return [MARKER, "index.html", "tables.yaml", *FIGURES.values()]
+
+
+def _marker_files(folder: Path) -> set[str] | None:
+    """The names a report folder's marker lists, or None when it has no readable marker."""
+    try:
+        doc = yaml.safe_load((folder / MARKER).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return None
+    if not isinstance(doc, dict) or doc.get("format") != MARKER_FORMAT or not isinstance(doc.get("files"), list):
+        return None
+    return {str(f) for f in doc["files"]}
+
+
+def _foreign(folder: Path) -> list[str] | None:
+    """What a folder holds that ccmma's report did not write there; None when it is no report folder."""
+    listed = _marker_files(folder)
+    if listed is None:
+        return None
+    return sorted(p.name for p in folder.iterdir() if p.name not in listed or not (p.is_file() and not p.is_symlink()))
+
+
+def _is_report_in_making(folder: Path) -> bool:
+    """A temporary report folder left by a killed run: empty, or nothing but the files its marker lists."""
+    try:
+        return not any(folder.iterdir()) or _foreign(folder) == []
+    except OSError:
+        return False
+
+
+def _inside(child: Path, parent: Path) -> bool:
+    try:
+        child.resolve().relative_to(parent.resolve())
+        return True
+    except ValueError:
+        return False
+
+
+def check_out_dir(out_dir: Path, force: bool, inputs=()) -> None:
+    """The report folder guard: never the current folder or one that holds it, never a folder that
+    holds an input, never a link; an existing non-empty folder only with --force, and then only a
+    report folder of ccmma's (its marker) that holds nothing but what ccmma wrote there."""
+    if out_dir.is_symlink():
+        raise OutputError("the report folder is a symbolic link", path=out_dir,
+                          fix="give the folder itself, or a new name")
+    if _inside(Path.cwd(), out_dir):
+        raise OutputError("the report folder is the current folder or holds it: a report folder is replaced whole",
+                          path=out_dir, fix="give a new folder name, for example -o report")
+    for inp in inputs:
+        if inp is not None and Path(inp).exists() and _inside(Path(inp), out_dir):
+            raise OutputError(f"the report folder holds the input {inp}: a report folder is replaced whole",
+                              path=out_dir, fix="give a new folder name, for example -o report")
+    if out_dir.exists():
         if not out_dir.is_dir():
             raise OutputError("the output exists and is not a folder", path=out_dir,
                               fix="choose another output folder")
-        if any(out_dir.iterdir()) and not force:
-            raise OutputError("the output folder exists and is not empty", path=out_dir,
-                              fix="pass --force to replace it, or choose another folder")
+        if any(out_dir.iterdir()):
+            if not force:
+                raise OutputError("the output folder exists and is not empty", path=out_dir,
+                                  fix="pass --force to replace an earlier report there, or choose another folder")
+            foreign = _foreign(out_dir)
+            if foreign is None:
+                raise OutputError(f"the folder is not a report folder written by ccmma (no {MARKER} in it): --force "
+                                  "replaces only an earlier report", path=out_dir, fix="choose another output folder")
+            if foreign:
+                raise OutputError(f"the report folder holds files ccmma did not write there ({', '.join(foreign[:5])}"
+                                  f"{', ...' if len(foreign) > 5 else ''}): --force would delete them", path=out_dir,
+                                  fix="move them out first, or choose another output folder")
     check_folder(out_dir.parent, out_dir)
 
 
-def _install(tmp: Path, out_dir: Path, force: bool) -> None:
-    """Rename the finished folder into place; with force, the old one is renamed away first and
-    deleted only once the new one is in place."""
+def _install(tmp: Path, out_dir: Path, force: bool, inputs) -> None:
+    """Rename the finished folder into place; an earlier report is renamed away first and
+    deleted only once the new one is in place (the guard is checked again just before)."""
+    check_out_dir(out_dir, force, inputs)
     old = None
-    if out_dir.exists() or out_dir.is_symlink():
-        if any(out_dir.iterdir()) and not force:
-            raise OutputError("the output folder appeared while the report was being written", path=out_dir,
-                              fix="pass --force to replace it")
-        old = Path(tempfile.mkdtemp(prefix=TEMP_PREFIX + "old-" + out_dir.name + "-", dir=out_dir.parent))
-        os.rename(out_dir, old / out_dir.name)
+    if out_dir.exists():
+        old = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-old-", dir=out_dir.parent))
+        os.rename(out_dir, old)              # onto the empty folder mkdtemp made
     try:
         os.rename(tmp, out_dir)
     except OSError as exc:
         if old is not None:
-            os.rename(old / out_dir.name, out_dir)
-            shutil.rmtree(old, ignore_errors=True)
-        raise OutputError(f"cannot move the report into place ({exc})", path=out_dir,
-                          fix="pass --force to replace an existing folder") from exc
+            os.rename(old, out_dir)
+        raise OutputError(f"cannot move the report into place ({exc.strerror or exc})", path=out_dir,
+                          fix="check the folder and run again") from exc
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
     with contextlib.suppress(OSError):
@@ -680,28 +743,42 @@ def render_html(fit: Fitted, tables: dict, session_reports: list[dict], calibrat
 
 # ---------------------------------------------------------------------------------- make_report
 
-def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessions: list | None = None) -> dict:
+def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessions: list | None = None,
+                allow_implausible: bool = False) -> dict:
     """Write `out_dir/index.html` and the figures for a calibration NAME.h5.
 
     `sessions` (paths or `Session` objects) are verified with the calibration and get their own
-    tables in the page. An existing non-empty `out_dir` is refused unless `force`, and then
-    replaced whole. Returns plain types: index, out_dir, figures, the fitted tables, the
-    verification reports."""
+    tables in the page. The folder is guarded by `check_out_dir`; an earlier report there is
+    replaced whole with `force`. Returns plain types: index, out_dir, figures, the fitted tables,
+    the verification reports."""
+    from ccmma_cli.atomic import remove_stale_temps, write_failure
+    from ccmma_cli.result import output_paths
     calibration_h5, out_dir = Path(calibration_h5), Path(out_dir)
+    inputs = [*output_paths(calibration_h5.with_suffix("")),
+              *(s for s in (sessions or []) if isinstance(s, str | os.PathLike))]
     _matplotlib()                              # fail early, before any work, when it is missing
-    _check_out_dir(out_dir, force)
-    fit = load_fitted(calibration_h5)
+    check_out_dir(out_dir, force, inputs)
+    fit = load_fitted(calibration_h5, allow_implausible=allow_implausible)
     tables = fitted_tables(fit)
     reports = []
     if sessions:
+        from ccmma_cli.result import read_calibration
         from ccmma_cli.session import Session, read_session
-        from ccmma_cli.verify import load_calibration, verify_session
-        cal = load_calibration(calibration_h5)
+        from ccmma_cli.verify import verify_session
+        cal = read_calibration(calibration_h5, allow_implausible=allow_implausible)
         for s in sessions:
             reports.append(plain(verify_session(cal, s if isinstance(s, Session) else read_session(s))))
-    tmp = Path(tempfile.mkdtemp(prefix=TEMP_PREFIX + out_dir.name + "-", dir=out_dir.parent))
+    remove_stale_temps(out_dir.parent, is_ours=_is_report_in_making)
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-", dir=out_dir.parent))
+    except OSError as exc:
+        raise write_failure(exc, out_dir) from exc
     try:
         os.chmod(tmp, 0o777 & ~_umask())
+        # the marker first: a folder left half-written by a killed run is still recognisably ccmma's
+        (tmp / MARKER).write_text(yaml.safe_dump({"format": MARKER_FORMAT, "format_version": 1,
+                                                  "calibration": str(calibration_h5), "files": _planned_files()},
+                                                 sort_keys=False), encoding="utf-8")
         import matplotlib
         with matplotlib.rc_context(RC):
             figs = _Figures(tmp)
@@ -714,10 +791,11 @@ def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessio
         (tmp / "tables.yaml").write_text(yaml.safe_dump({"fitted": tables, "sessions": reports}, sort_keys=False,
                                                         allow_unicode=True, width=100), encoding="utf-8")
         figures = [out_dir / p.name for p in figs.written]
-        _install(tmp, out_dir, force)
-    except BaseException:
+        _install(tmp, out_dir, force, inputs)
+    except OSError as exc:
+        raise write_failure(exc, out_dir) from exc
+    finally:
         shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return {"index": str(out_dir / "index.html"), "out_dir": str(out_dir), "figures": [str(p) for p in figures],
             "tables": str(out_dir / "tables.yaml"), "fitted": tables, "sessions": reports}
 

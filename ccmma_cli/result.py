@@ -15,6 +15,7 @@ import datetime as _dt
 import os
 import platform
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
@@ -22,10 +23,10 @@ import numpy as np
 import yaml
 
 from ccmma_cli import __version__
-from ccmma_cli.arm import FIELDS, errors_to_list
-from ccmma_cli.atomic import atomic_outputs, check_writable
+from ccmma_cli.arm import FIELDS, ArmModel, arm_from_dict, errors_from_dict, errors_to_list, parse_yaml_text
+from ccmma_cli.atomic import Kind, atomic_outputs, hdf5_file, in_folder
 from ccmma_cli.calibration import Calibration
-from ccmma_cli.errors import CalibrationError
+from ccmma_cli.errors import CalibrationError, ConfigError
 from ccmma_cli.session import Session
 
 CALIBRATION_FORMAT = "ccmma-calibration"
@@ -49,9 +50,10 @@ def plain(obj):
     return obj
 
 
-def output_paths(name: str | os.PathLike) -> tuple[Path, Path]:
-    """`-o NAME` -> (NAME.yaml, NAME.h5); a trailing .yaml/.h5 on NAME is dropped."""
-    base = str(name)
+def output_paths(name: str | os.PathLike, default: str = "calibration") -> tuple[Path, Path]:
+    """`-o NAME` -> (NAME.yaml, NAME.h5); a trailing .yaml/.h5 on NAME is dropped. `-o FOLDER/`
+    (an existing folder, or a trailing slash) means FOLDER/default."""
+    base = str(in_folder(name, default))
     for suffix in (".yaml", ".yml", ".h5"):
         if base.endswith(suffix):
             base = base[: -len(suffix)]
@@ -112,6 +114,9 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
             "excluded": list(cal.excluded),
         },
         "warnings": list(cal.warnings),
+        "plausible": cal.plausible,
+        "checks": [c.to_dict() for c in cal.checks],
+        "likely_causes": list(cal.causes),
         "session": {
             "path": str(Path(session.source).resolve()) if session.source else "",
             "sha256": session_sha256,
@@ -140,7 +145,7 @@ def run_record(cal: Calibration, command: list[str] | None = None) -> dict:
 
 
 def _write_h5(path: Path, doc_yaml: str, cal: Calibration) -> None:
-    with h5py.File(path, "w") as f:
+    with hdf5_file(path) as f:
         f.attrs["format"] = CALIBRATION_FORMAT
         f.attrs["format_version"] = CALIBRATION_FORMAT_VERSION
         f.attrs["arm"] = cal.arm.name
@@ -175,19 +180,38 @@ def _write_h5(path: Path, doc_yaml: str, cal: Calibration) -> None:
             h[k] = np.asarray(v)
 
 
-def write_calibration(name: str | os.PathLike, cal: Calibration, session: Session, session_sha256: str,
-                      force: bool = False, command: list[str] | None = None) -> tuple[Path, Path, dict]:
+def is_calibration_file(path: Path) -> bool:
+    """NAME.yaml or NAME.h5 written by `ccmma calibrate`: what --force may replace with one."""
+    try:
+        if path.suffix == ".h5":
+            with h5py.File(path, "r") as f:
+                fmt = f.attrs.get("format")
+            fmt = fmt.decode("utf-8") if isinstance(fmt, bytes) else fmt
+        else:
+            doc = parse_yaml_text(path.read_text(encoding="utf-8"), path)
+            fmt = doc.get("format") if isinstance(doc, dict) else None
+    except Exception:  # noqa: BLE001 - anything unreadable is not a calibration
+        return False
+    return fmt == CALIBRATION_FORMAT
+
+
+CALIBRATION_KIND = Kind("ccmma calibration file", is_calibration_file)
+
+
+def write_calibration(name: str | os.PathLike, cal: Calibration, session: Session, session_sha256: str | None = None,
+                      force: bool = False, command: list[str] | None = None,
+                      inputs=()) -> tuple[Path, Path, dict]:
     """Write NAME.yaml and NAME.h5. Both are written to temporary files first and renamed only
     when both are complete (NAME.h5 first, the NAME.yaml record last, Ctrl-C held back between),
-    so a failure or an interrupt leaves the previous outputs or none."""
+    so a failure or an interrupt leaves the previous outputs or none. `inputs` are never
+    overwritten (atomic.guard). The session's hash is that of the bytes read (Session.sha256)."""
     yaml_path, h5_path = output_paths(name)
-    check_writable(yaml_path, force)
-    check_writable(h5_path, force)
-    doc = build_document(cal, session, session_sha256)
+    targets = [(h5_path, CALIBRATION_KIND), (yaml_path, CALIBRATION_KIND)]
+    doc = build_document(cal, session, session.sha256 if session_sha256 is None else session_sha256)
     doc["run"] = run_record(cal, command)
     text = yaml.safe_dump(doc, sort_keys=False, allow_unicode=True, width=100)
     # NAME.h5 first, NAME.yaml (the record) last: see atomic_outputs
-    with atomic_outputs([h5_path, yaml_path], force) as (tmp_h5, tmp_yaml):
+    with atomic_outputs(targets, force, inputs) as (tmp_h5, tmp_yaml):
         _write_h5(tmp_h5, text, cal)
         tmp_yaml.write_text(text, encoding="utf-8")
     return yaml_path, h5_path, doc
@@ -215,10 +239,7 @@ def read_document(path: str | os.PathLike) -> dict:
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             raise CalibrationError(f"cannot read the file ({exc})", path=path) from exc
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise CalibrationError(f"not valid YAML ({str(exc).splitlines()[0]})", path=path) from exc
+    doc = parse_yaml_text(text, path, CalibrationError)
     if not isinstance(doc, dict) or doc.get("format") != CALIBRATION_FORMAT:
         found = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
         raise CalibrationError(f"expected format '{CALIBRATION_FORMAT}', found {found!r}", path=path,
@@ -231,9 +252,9 @@ def read_document(path: str | os.PathLike) -> dict:
 
 
 def pair_mismatch(path: str | os.PathLike) -> str | None:
-    """For NAME.yaml or NAME.h5: a warning when the other file of the pair exists but holds
-    another calibration (a write interrupted between its two renames, or a file copied alone);
-    None when they agree or the other file is absent."""
+    """For NAME.yaml or NAME.h5: why the other file of the pair cannot be trusted beside it (it
+    exists but holds another calibration: a write interrupted between its two renames, or one file
+    replaced or copied alone); None when they agree or the other file is absent."""
     yaml_path, h5_path = output_paths(Path(path).with_suffix(""))
     if not (yaml_path.is_file() and h5_path.is_file()):
         return None
@@ -247,4 +268,45 @@ def pair_mismatch(path: str | os.PathLike) -> str | None:
     if same:
         return None
     return (f"{yaml_path.name} and {h5_path.name} hold different calibrations (an interrupted write, or one "
-            f"file replaced alone); {Path(path).name} is used: run calibrate again to make them agree")
+            "file replaced alone)")
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationModel:
+    """A calibration file as every later command uses it: the arm as used and the identified errors."""
+
+    arm: ArmModel
+    errors: np.ndarray      # (J, 5)
+    document: dict
+    source: str
+
+    @property
+    def failed_checks(self) -> list[dict]:
+        return [c for c in self.document.get("checks") or [] if c.get("verdict") != "pass"]
+
+
+def read_calibration(path: str | os.PathLike, allow_implausible: bool = False) -> CalibrationModel:
+    """The one reader of calibration files, used by every command that takes one: the document
+    (format and version checked), the arm and the error table; refused when NAME.yaml and NAME.h5
+    disagree, and when the calibration failed its plausibility checks, unless `allow_implausible`.
+    A file from before the checks existed (no `plausible` key) is taken as it is."""
+    if (mismatch := pair_mismatch(path)) is not None:
+        raise CalibrationError(mismatch, path=path, fix="calibrate again to write the pair anew, or remove the "
+                               "stale file")
+    doc = read_document(path)
+    try:
+        arm = arm_from_dict(doc.get("arm_config"), source=f"{path} (arm_config)")
+        errors = errors_from_dict(doc.get("errors"), arm.n_joints, source=f"{path} (errors)")
+    except ConfigError as exc:
+        raise CalibrationError(exc.detail, path=path, field=exc.field or "arm_config",
+                               fix="the calibration file is damaged; calibrate again") from exc
+    cal = CalibrationModel(arm=arm, errors=errors, document=doc, source=str(path))
+    if doc.get("plausible") is False and not allow_implausible:
+        failed = ", ".join(f"{c.get('name')} {c.get('value'):.4g} (limit {c.get('limit'):.4g})"
+                           for c in cal.failed_checks) or "see its checks"
+        causes = "; ".join(doc.get("likely_causes") or [])
+        raise CalibrationError(f"this calibration is IMPLAUSIBLE: it failed its plausibility checks ({failed})"
+                               + (f"; likely cause: {causes}" if causes else ""), path=path, field="checks",
+                               fix="fix the session or the configs and calibrate again, or pass --allow-implausible "
+                                   "to use it anyway")
+    return cal

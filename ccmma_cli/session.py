@@ -6,6 +6,7 @@ calibration path cannot see it. `read_truth` exists for tests, benchmarks and `i
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import os
@@ -16,7 +17,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ccmma_cli.atomic import atomic_output
+from ccmma_cli.atomic import Kind, atomic_output, hdf5_file
 from ccmma_cli.errors import SessionError
 
 # Plausibility limits: far beyond any calibration board, small enough that nothing overflows
@@ -53,6 +54,7 @@ class Session:
     meta: dict = field(default_factory=dict)  # operator, instrument_serial, notes (str)
     has_truth: bool = False
     source: str = ""
+    sha256: str = ""                # of the bytes read (hashed before and after the read: see read_session)
 
     @property
     def n_samples(self) -> int:
@@ -332,9 +334,41 @@ def read_session(path: str | os.PathLike) -> Session:
 
     Raises SessionError (naming the file, the field, what was expected and what was found) for
     anything the format does not allow. Nothing under `/truth` is ever opened: only the
-    presence of the `/truth` link is recorded in `has_truth`."""
+    presence of the `/truth` link is recorded in `has_truth`.
+
+    Provenance is of the bytes read: the file is opened once, hashed, read through that same open
+    file (a file renamed over the path meanwhile is not seen) and hashed again; a file that
+    changed while it was read is refused. `Session.sha256` is that hash."""
     source = str(path)
-    f = _open_h5(source)
+    p = Path(source)
+    if not p.exists():
+        raise SessionError("the session file does not exist", path=source,
+                           fix="Check the path; a session is an .h5 file written by ccmma")
+    if not p.is_file():
+        raise SessionError("expected a session file, found a directory or a special file", path=source,
+                           fix="Give the path of the .h5 session file itself")
+    try:
+        fh = open(p, "rb")  # noqa: SIM115 - closed below, after the second hash
+    except OSError as exc:
+        raise SessionError(f"cannot read it ({exc.strerror or exc})", path=source,
+                           fix="Check the path and permissions") from exc
+    with fh:
+        before = _sha256_of(fh, source)
+        session = _read_file_object(fh, source)
+        if _sha256_of(fh, source) != before:
+            raise SessionError("the file changed while it was being read", path=source,
+                               fix="Wait until whatever writes it has finished, then run again")
+    return dataclasses.replace(session, sha256=before)
+
+
+def _read_file_object(fh, source: str) -> Session:
+    fh.seek(0)
+    try:
+        f = h5py.File(fh, "r")
+    except OSError as exc:
+        raise SessionError(f"expected an HDF5 file, but it cannot be opened as one ({exc}); it is not "
+                           "HDF5, or it is truncated or corrupt", path=source, field="/",
+                           fix=_FIX_CORRUPT) from exc
     try:
         with f:
             return _read_open_session(f, source)
@@ -585,8 +619,20 @@ def _str_attr(obj, key: str, text: str) -> None:
     obj.attrs.create(key, np.array(raw, dtype=h5py.string_dtype("utf-8", max(len(raw), 1))))
 
 
+def is_session_file(path: Path) -> bool:
+    """A file whose root says format ccmma-session: what --force may replace with a session."""
+    try:
+        with h5py.File(path, "r") as f:
+            return _to_str(f.attrs.get("format")) == SESSION_FORMAT
+    except Exception:  # noqa: BLE001 - anything unreadable is not a session
+        return False
+
+
+SESSION_KIND = Kind("ccmma session file", is_session_file)
+
+
 def write_session(path: str | os.PathLike, session: Session, truth: Truth | None = None,
-                  force: bool = False, angle_unit: str = "rad") -> Path:
+                  force: bool = False, angle_unit: str = "rad", inputs=()) -> Path:
     """Write `session` (canonical mm / rad) as a `ccmma-session` v1 file, atomically.
 
     Revolute columns (units 'rad' or 'deg') are stored in `angle_unit`; prismatic stay mm.
@@ -644,11 +690,11 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
             if converted is not None:
                 truth_attrs[str(key)] = converted
 
-    with atomic_output(path, force) as tmp:
+    with atomic_output(path, SESSION_KIND, force, inputs) as tmp:
         # libver v110: checksummed object headers, so that most corruption is reported by HDF5 as
         # an error instead of being read as garbage; fixed-length string attributes: no global
         # heap, whose corruption made libhdf5 itself crash or hang (fuzzing, tests/test_fuzz.py)
-        with h5py.File(tmp, "w", libver=("v110", "latest")) as f:
+        with hdf5_file(tmp, libver=("v110", "latest")) as f:
             _str_attr(f, "format", SESSION_FORMAT)
             f.attrs["format_version"] = np.int64(SESSION_FORMAT_VERSION)
             _str_attr(f, "arm", str(session.arm_name))
@@ -746,14 +792,23 @@ def describe_session(session: Session, arm=None) -> dict:
     return out
 
 
-def session_sha256(path: str | os.PathLike) -> str:
-    """Hex SHA-256 of the file's bytes (for provenance in calibration results)."""
+def _sha256_of(fh, source: str) -> str:
     digest = hashlib.sha256()
     try:
+        fh.seek(0)
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    except OSError as exc:
+        raise SessionError(f"cannot read it ({exc.strerror or exc})", path=source,
+                           fix="Check the path and permissions") from exc
+    return digest.hexdigest()
+
+
+def session_sha256(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file's bytes as they are now (verify compares it with a calibration's record)."""
+    try:
         with open(path, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(block)
+            return _sha256_of(fh, str(path))
     except OSError as exc:
         raise SessionError(f"cannot read it ({exc.strerror or exc})", path=path,
                            fix="Check the path and permissions") from exc
-    return digest.hexdigest()

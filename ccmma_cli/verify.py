@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ccmma_cli.arm import ArmModel, arm_from_dict, errors_from_dict, finite_float, load_yaml, short_repr
+from ccmma_cli.arm import finite_float, load_yaml, short_repr
 from ccmma_cli.errors import CalibrationError, ConfigError
 from ccmma_cli.objective import ErrorStats, Objective
-from ccmma_cli.result import read_document
-from ccmma_cli.session import Session, read_session, session_sha256
+from ccmma_cli.result import CalibrationModel
+from ccmma_cli.session import Session, read_session
 
 
 @dataclass(frozen=True)
@@ -59,27 +59,6 @@ def load_thresholds(path: str | os.PathLike) -> Thresholds:
             raise ConfigError(f"expected a finite limit in mm > 0, found {short_repr(value)}", path=path, field=key)
         values[key] = limit
     return Thresholds(**values)
-
-
-@dataclass(frozen=True, eq=False)
-class CalibrationModel:
-    """What verify needs from a calibration document: the arm as used and the identified errors."""
-
-    arm: ArmModel
-    errors: np.ndarray      # (J, 5)
-    document: dict
-    source: str
-
-
-def load_calibration(path: str | os.PathLike) -> CalibrationModel:
-    doc = read_document(path)
-    try:
-        arm = arm_from_dict(doc.get("arm_config"), source=f"{path} (arm_config)")
-        errors = errors_from_dict(doc.get("errors"), arm.n_joints, source=f"{path} (errors)")
-    except ConfigError as exc:
-        raise CalibrationError(exc.detail, path=path, field=exc.field or "arm_config",
-                               fix="the calibration file is damaged; calibrate again") from exc
-    return CalibrationModel(arm=arm, errors=errors, document=doc, source=str(path))
 
 
 def spat_table(stats: ErrorStats, objective: Objective) -> list[dict]:
@@ -162,7 +141,8 @@ def fitted_session(cal: CalibrationModel) -> tuple[Session, str | None]:
         raise CalibrationError(f"the session it was fitted on ({path or 'no path recorded'}) is not there",
                                path=cal.source, field="session.path",
                                fix="name the session(s) to verify on the command line")
+    session = read_session(path)
     warning = None
-    if session_sha256(path) != info.get("sha256"):
+    if session.sha256 != info.get("sha256"):
         warning = f"{path} has changed since the calibration (SHA-256 differs)"
-    return read_session(path), warning
+    return session, warning

@@ -157,7 +157,7 @@ def test_quiet_no_color_and_data_on_stdout(tmp_path):
 def test_outputs_follow_the_umask_not_0600(tmp_path):
     old = os.umask(0o022)
     try:
-        assert run("simulate", "-o", tmp_path / "s.h5", "--poses-per-hole", 3, "--holes", 3, "-q").exit_code == 0
+        assert run("simulate", "-o", tmp_path / "s.h5", "--poses-per-hole", 3, "--holes", 4, "-q").exit_code == 0
         assert run("calibrate", tmp_path / "s.h5", "-o", tmp_path / "c", "-q").exit_code == 0
     finally:
         os.umask(old)
@@ -179,10 +179,10 @@ def test_json_is_strict_when_a_statistic_is_undefined(tmp_path):
             for k, v in attrs.items():
                 f[name].attrs[k] = v
     r = run("calibrate", path, "-o", tmp_path / "c", "-q", "--json")
-    assert r.exit_code == 0, r.output
+    assert r.exit_code == 1, r.output          # no hole pair at all: implausible (checks.hole_pairs)
     doc = json.loads(r.stdout, parse_constant=lambda c: pytest.fail(f"non-standard JSON constant {c}"))
     assert doc["stats"]["after"]["length"] == {"max": None, "mean": None, "std": None, "count": 0}
-    assert "only one hole" in " ".join(r.output.split())
+    assert "only one hole" in " ".join(r.output.split()) and "IMPLAUSIBLE: " in r.output
 
 
 # Runs `ccmma ARGS` through the console script's main() in a fresh interpreter and reports whether

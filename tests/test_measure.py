@@ -15,8 +15,8 @@ from scipy.spatial import ConvexHull
 from ccmma_cli import reference
 from ccmma_cli.arm import load_arm
 from ccmma_cli.measure import envelope, measure_points
+from ccmma_cli.result import read_calibration as load_calibration
 from ccmma_cli.session import read_session
-from ccmma_cli.verify import load_calibration
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_sessions"
 PAPER = SAMPLES / "paper-table2.h5"
@@ -151,8 +151,11 @@ def test_measure_refuses_an_existing_output_and_another_arms_log(cal, tmp_path):
     out = tmp_path / "p.csv"
     out.write_text("keep me")
     assert_refused(run("measure", cal, PAPER, "-o", out), "exists", "--force")
+    assert_refused(run("measure", cal, PAPER, "-o", out, "--force"), "not a points file")   # not ccmma's
     assert out.read_text() == "keep me"
-    r = run("measure", cal, PAPER, "-o", out, "--force")
+    out.unlink()
+    assert run("measure", cal, PAPER, "-o", out).exit_code == 0
+    r = run("measure", cal, PAPER, "-o", out, "--force")                                 # ccmma's: replaced
     assert r.exit_code == 0 and out.read_text().startswith("sample,")
     assert_refused(run("measure", cal, COMPACT, "-o", tmp_path / "c.csv"), "compact-4dof", "ccmma-4dof")
     (tmp_path / "q.csv").write_text("q1,q2,q3,q4\n1,0.1,0.2,0.3\n")

@@ -24,10 +24,11 @@ from ccmma_cli.atomic import TEMP_PREFIX  # noqa: E402
 from ccmma_cli.calibration import calibrate  # noqa: E402
 from ccmma_cli.errors import CcmmaError, OutputError  # noqa: E402
 from ccmma_cli.objective import Objective  # noqa: E402
+from ccmma_cli.result import read_calibration as load_calibration  # noqa: E402
 from ccmma_cli.result import write_calibration  # noqa: E402
 from ccmma_cli.session import read_session, session_sha256  # noqa: E402
 from ccmma_cli.settings import load_optimizer  # noqa: E402
-from ccmma_cli.verify import load_calibration, spat_table, verify_session  # noqa: E402
+from ccmma_cli.verify import spat_table, verify_session  # noqa: E402
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_sessions"
 PAPER = SAMPLES / "paper-table2.h5"
@@ -248,10 +249,14 @@ def test_refuses_a_non_empty_folder_without_force_and_replaces_it_with_force(cal
     with pytest.raises(OutputError, match="not empty") as exc:
         report.make_report(calibrated, out)
     assert "--force" in exc.value.fix
+    with pytest.raises(OutputError, match="not a report folder"):       # --force replaces only a report
+        report.make_report(calibrated, out, force=True)
     assert (out / "keep.txt").read_text() == "mine"
+    (out / "keep.txt").unlink()
+    report.make_report(calibrated, out)
+    first = (out / "index.html").stat().st_ino
     result = report.make_report(calibrated, out, force=True)
-    assert not (out / "keep.txt").exists()
-    assert Path(result["index"]).is_file()
+    assert Path(result["index"]).is_file() and (out / "index.html").stat().st_ino != first
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]      # no temporary or old folder left
 
 

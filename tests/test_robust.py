@@ -103,7 +103,9 @@ def test_one_hole_placement_and_out_of_range_readings_are_warnings(tmp_path, arm
                                 n_holes=4, poses_per_hole=8, seed=6)
     keep = ~((s.placement == 1) & (s.hole != 0))       # placement 1 keeps hole 0 only
     readings = s.readings[keep].copy()
-    readings[:3, 3] = np.deg2rad(150.0)                 # beyond the arm's +-145 deg
+    # beyond the arm's +-145 deg; two samples, within the outlier budget (5 % of 40): with a third the
+    # fit is spoilt (mean position error after > before) and the calibration is implausible
+    readings[:2, 3] = np.deg2rad(150.0)
     import dataclasses
     s2 = dataclasses.replace(s, readings=readings, hole=s.hole[keep], placement=s.placement[keep],
                              time_s=None if s.time_s is None else s.time_s[keep])
@@ -113,7 +115,7 @@ def test_one_hole_placement_and_out_of_range_readings_are_warnings(tmp_path, arm
     assert r.exit_code == 0, r.output
     text = " ".join(r.output.split())
     assert "placement 1 has only one hole (8 samples)" in text
-    assert "joint 4 (q4): 3 reading(s) outside the arm's range [-145, 145] deg" in text
+    assert "joint 4 (q4): 2 reading(s) outside the arm's range [-145, 145] deg" in text
 
 
 def test_an_arm_name_mismatch_is_refused_unless_forced(tmp_path, arm):

@@ -468,7 +468,11 @@ def test_existing_output_needs_force(tmp_path):
     target.write_bytes(b"old content")
     with pytest.raises(OutputError, match="--force"):
         write_session(target, make_session())
+    with pytest.raises(OutputError, match="not a ccmma session file"):     # --force replaces only a session
+        write_session(target, make_session(), force=True)
     assert target.read_bytes() == b"old content"
+    target.unlink()
+    write_session(target, make_session())
     write_session(target, make_session(), force=True)
     assert read_session(target).n_samples == 24
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(TEMP_PREFIX)]

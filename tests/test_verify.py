@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from cliutil import assert_refused
 from typer.testing import CliRunner
 
 from ccmma_cli.arm import load_arm
@@ -178,7 +179,7 @@ def test_regress_without_golden_files_is_an_error(tmp_path):
     assert r.exit_code == 2 and "golden" in r.output
 
 
-def test_verify_warns_when_the_yaml_and_h5_of_a_pair_disagree(tmp_path):
+def test_verify_refuses_a_pair_whose_yaml_and_h5_disagree(tmp_path):
     r = run("calibrate", PAPER, "-o", tmp_path / "a", "-q", "--seed", "1")
     assert r.exit_code == 0
     r = run("verify", tmp_path / "a.yaml")
@@ -186,5 +187,4 @@ def test_verify_warns_when_the_yaml_and_h5_of_a_pair_disagree(tmp_path):
     # what a SIGKILL between the two renames of a second calibration would leave: a new .h5
     assert run("calibrate", PAPER, "-o", tmp_path / "b", "-q", "--seed", "2", "--no-polish").exit_code == 0
     shutil.copy(tmp_path / "b.h5", tmp_path / "a.h5")
-    r = run("verify", tmp_path / "a.yaml")
-    assert r.exit_code == 0 and "hold different calibrations" in " ".join(r.output.split())
+    assert_refused(run("verify", tmp_path / "a.yaml"), "hold different calibrations")

@@ -1,0 +1,189 @@
+"""Plausibility checks on a calibration: is the table it found one that can be believed?
+
+A least-squares fit always returns numbers, and the improvement ratios can look splendid while
+the table is nonsense: a board imported with the wrong pitch makes the fit stretch the links
+(l2 = +9.8 mm in a +-1 mm box, "1973x better"); radians imported as degrees make it invent
+metres of link length; a two-hole board leaves one distance, which the fit matches exactly.
+Each check below is a pure function of what the calibration found; all of them are recorded in
+the result (value, limit, verdict), and one that fails makes the calibration IMPLAUSIBLE: the
+command says so with the likely cause, exits 1, and later commands refuse the file unless told
+`--allow-implausible`.
+
+The limits are statements about arms and sessions, not fitted to any data set:
+- `search_box`: the polish is unbounded; a solution more than 0.1 box widths outside the box the
+  search was told to look in means the box, or the data, is wrong.
+- `length_fraction`: a machined link is not 0.5 % off its nominal length.
+- `position_improved`: a calibration that scatters the holes more than the nominal arm did is wrong.
+- `hole_pairs`: lengths need at least 3 independent hole distances (holes - 1 per placement).
+- `hole_scatter`: after the fit every hole scatters like the others: the per-hole mean square
+  deviation against the median over holes, within the chi-square bound (p = 1e-6 per hole, Bonferroni
+  over the holes) of its degrees of freedom, times 2 for the pose-to-pose spread of real noise.
+- `length_fit`: after the fit the length residuals are as small as the centroid noise allows
+  (RMS of sqrt(w) * length error over the per-axis noise sigma of the samples <= 4).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ccmma_cli.arm import FIELDS, ArmModel
+from ccmma_cli.objective import Design, ErrorStats
+
+BOX_EXCESS_LIMIT = 0.1          # box widths outside the box
+LENGTH_FRACTION_LIMIT = 0.005   # of a nominal length
+MIN_NOMINAL_MM = 20.0           # shorter nominal lengths are not compared as fractions
+MIN_INDEPENDENT_PAIRS = 3
+SCATTER_P = 1e-6
+SCATTER_ALLOWANCE = 2.0
+LENGTH_FIT_LIMIT = 4.0
+NARROW_SPAN_DEG = 10.0          # revolute readings that span less than this were probably rad read as deg
+SCALE_HINT = 0.002              # fitted lengths all this much longer/shorter: the board's scale
+
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    value: float
+    limit: float
+    passed: bool
+    meaning: str                 # what value and limit are, in words
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "value": float(self.value), "limit": float(self.limit),
+                "verdict": "pass" if self.passed else "fail", "meaning": self.meaning}
+
+
+def _z(p: float) -> float:
+    """The standard normal quantile of 1 - p (Acklam's rational approximation, |error| < 1.2e-9)."""
+    q = math.sqrt(-2 * math.log(p))
+    c = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00, -2.549732539343734e+00,
+         4.374664141464968e+00, 2.938163982698783e+00)
+    d = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00, 3.754408661907416e+00)
+    return -(((((c[0] * q + c[1]) * q + c[2]) * q + c[3]) * q + c[4]) * q + c[5]) / \
+        ((((d[0] * q + d[1]) * q + d[2]) * q + d[3]) * q + 1)
+
+
+def chi2_upper(nu: np.ndarray, p: float) -> np.ndarray:
+    """The 1 - p quantile of chi-square(nu) by Wilson-Hilferty (within 1 % for nu >= 3 at p = 1e-6)."""
+    nu = np.asarray(nu, dtype=np.float64)
+    z = _z(p)
+    return nu * (1 - 2 / (9 * nu) + z * np.sqrt(2 / (9 * nu))) ** 3
+
+
+def search_box(x: np.ndarray, free: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> Check:
+    v = np.asarray(x, dtype=np.float64)[free]
+    lower, upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    excess = np.maximum(np.maximum(lower - v, v - upper), 0.0) / (upper - lower)
+    worst = float(excess.max()) if excess.size else 0.0
+    return Check("search_box", worst, BOX_EXCESS_LIMIT, worst <= BOX_EXCESS_LIMIT,
+                 "largest distance of an identified error outside the search box, in box widths")
+
+
+def length_fraction(arm: ArmModel, x: np.ndarray, free: np.ndarray) -> Check:
+    table = np.asarray(x, dtype=np.float64).reshape(arm.n_joints, 5)
+    worst = 0.0
+    for k in free:
+        j, f = divmod(int(k), 5)
+        nominal = abs(arm.nominal[j, f])
+        if FIELDS[f] in ("l", "d") and nominal >= MIN_NOMINAL_MM:
+            worst = max(worst, abs(table[j, f]) / nominal)
+    return Check("length_fraction", worst, LENGTH_FRACTION_LIMIT, worst <= LENGTH_FRACTION_LIMIT,
+                 f"largest identified length error as a fraction of its nominal length (nominal >= "
+                 f"{MIN_NOMINAL_MM:g} mm)")
+
+
+def position_improved(before: ErrorStats, after: ErrorStats) -> Check:
+    ratio = float(after.position.mean_mm / before.position.mean_mm) if before.position.mean_mm > 0 else 0.0
+    return Check("position_improved", ratio, 1.0, ratio < 1.0,
+                 "mean position error after / before (must be below 1)")
+
+
+def independent_pairs(design: Design) -> int:
+    return int(sum(max(int(np.sum(design.group_placement == p)) - 1, 0) for p in np.unique(design.group_placement)))
+
+
+def hole_pairs(design: Design) -> Check:
+    n = independent_pairs(design)
+    return Check("hole_pairs", float(n), float(MIN_INDEPENDENT_PAIRS), n >= MIN_INDEPENDENT_PAIRS,
+                 "independent hole distances behind the length statistics (holes - 1 per placement), at least")
+
+
+def _per_hole_variance(after: ErrorStats, design: Design) -> tuple[np.ndarray, np.ndarray]:
+    """Per hole group: mean square deviation per axis (sum |e|^2 / 3(n - 1)) and its degrees of freedom."""
+    sq = after.position_errors_mm[design.order] ** 2
+    ss = np.add.reduceat(sq, design.group_start[:-1]) if sq.size else np.zeros(0)
+    nu = 3.0 * (design.group_count - 1)
+    return ss / nu, nu
+
+
+def noise_sigma_mm(after: ErrorStats, design: Design) -> float:
+    """Per-axis noise sigma of the samples, robustly: the median over holes of the per-hole estimate."""
+    var, _ = _per_hole_variance(after, design)
+    return float(math.sqrt(np.median(var))) if var.size else float("nan")
+
+
+def hole_scatter(after: ErrorStats, design: Design) -> Check:
+    var, nu = _per_hole_variance(after, design)
+    sigma2 = float(np.median(var))
+    bound = chi2_upper(nu, SCATTER_P / max(var.size, 1)) / nu * sigma2
+    ratio = var / np.maximum(bound * SCATTER_ALLOWANCE, 1e-300)
+    worst = float(ratio.max()) if ratio.size and sigma2 > 0 else 0.0
+    return Check("hole_scatter", worst, 1.0, worst <= 1.0,
+                 f"largest per-hole mean square deviation after the fit over its bound ({SCATTER_ALLOWANCE:g} x the "
+                 f"chi-square 1 - {SCATTER_P:g}/holes quantile of the median hole), at most")
+
+
+def length_fit(after: ErrorStats, design: Design) -> Check:
+    sigma = noise_sigma_mm(after, design)
+    if design.n_pairs == 0 or not sigma > 0:
+        return Check("length_fit", 0.0, LENGTH_FIT_LIMIT, True, "no hole pairs: nothing to compare")
+    rms = float(np.sqrt(np.mean(design.pair_weight * after.length_errors_mm ** 2)))
+    value = rms / sigma
+    return Check("length_fit", value, LENGTH_FIT_LIMIT, value <= LENGTH_FIT_LIMIT,
+                 "RMS of sqrt(w) x length error after the fit over the per-axis noise sigma of the samples, at most")
+
+
+def plausibility(arm: ArmModel, x: np.ndarray, free: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                 before: ErrorStats, after: ErrorStats, design: Design) -> tuple[Check, ...]:
+    """Every check, in a fixed order."""
+    return (search_box(x, free, lower, upper), length_fraction(arm, x, free), position_improved(before, after),
+            hole_pairs(design), hole_scatter(after, design), length_fit(after, design))
+
+
+def likely_causes(checks, arm: ArmModel, x: np.ndarray, free: np.ndarray, readings: np.ndarray,
+                  pitch_mm: float) -> list[str]:
+    """Sentences that name what most probably went wrong, for the checks that failed."""
+    failed = {c.name for c in checks if not c.passed}
+    if not failed:
+        return []
+    causes = []
+    rev = arm.revolute
+    if rev.any() and readings.size:
+        spans = np.rad2deg(readings[:, rev].max(axis=0) - readings[:, rev].min(axis=0))
+        if float(spans.max()) < NARROW_SPAN_DEG:
+            causes.append(f"angle unit: the revolute readings span at most {spans.max():.2f} deg, far less than a "
+                          "calibration moves the arm; were radians imported as degrees? Import the log again with the "
+                          "right --angle-unit")
+    table = np.asarray(x).reshape(arm.n_joints, 5)
+    lengths = [(arm.nominal[j, f], table[j, f]) for j, f in (divmod(int(k), 5) for k in free)
+               if FIELDS[f] == "l" and abs(arm.nominal[j, f]) >= MIN_NOMINAL_MM]
+    if lengths:
+        nom = np.array([a for a, _ in lengths])
+        err = np.array([b for _, b in lengths])
+        scale = float(np.dot(nom, err) / np.dot(nom, nom))
+        fits = not failed & {"position_improved", "hole_scatter", "length_fit"}   # a good fit of a wrong scale
+        if fits and abs(scale) > SCALE_HINT and np.all(np.sign(err * nom) == np.sign(scale)):
+            causes.append(f"board pitch: every fitted link is about {100 * scale:+.2f} % off its nominal length, as if "
+                          f"the board's distances were off by that much; the session says {pitch_mm:g} mm between "
+                          f"holes, {pitch_mm / (1 + scale):.4g} mm would match the arm (check --pitch-mm or "
+                          "/board pitch_mm and the certified hole positions)")
+    if "hole_pairs" in failed:
+        causes.append("too few holes: the length statistics rest on fewer than 3 independent hole distances, which "
+                      "the fit can match exactly; probe at least 4 holes of the board")
+    if not causes:
+        causes.append("the arm config (wrong arm or nominal table), the optimizer's search box, or bad data; "
+                      "run 'ccmma inspect' on the session and check the board and the arm")
+    return causes
