@@ -217,9 +217,9 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     after = objective.stats(x)
     before = objective.stats(zero)
     full_after = objective_for(np.ones(N, dtype=bool)).stats(x) if excluded_idx.size else after
-    found = checks.plausibility(arm, x, final.free_index, -box_half[final.free_index], box_half[final.free_index],
-                                before, after, objective.design)
-    causes = checks.likely_causes(found, arm, x, final.free_index, session.readings[used], session.pitch_mm)
+    box = (-box_half[final.free_index], box_half[final.free_index])
+    found = checks.plausibility(arm, x, final.free_index, *box, before, after, objective.design)
+    causes = checks.likely_causes(found, arm, x, final.free_index, *box, session.readings[used], session.pitch_mm)
     excluded = tuple({"index": int(i), "placement": int(session.placement[i]), "hole": int(session.hole[i]),
                       "error_mm": float(full_after.position_errors_mm[i])} for i in np.sort(excluded_idx))
     return Calibration(arm=arm, errors=x.reshape(arm.n_joints, 5), identifiability=final,

@@ -153,13 +153,14 @@ def plausibility(arm: ArmModel, x: np.ndarray, free: np.ndarray, lower: np.ndarr
             hole_pairs(design), hole_scatter(after, design), length_fit(after, design))
 
 
-def likely_causes(checks, arm: ArmModel, x: np.ndarray, free: np.ndarray, readings: np.ndarray,
-                  pitch_mm: float) -> list[str]:
+def likely_causes(checks, arm: ArmModel, x: np.ndarray, free: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                  readings: np.ndarray, pitch_mm: float) -> list[str]:
     """Sentences that name what most probably went wrong, for the checks that failed."""
     failed = {c.name for c in checks if not c.passed}
     if not failed:
         return []
     causes = []
+    fits = not failed & {"position_improved", "hole_scatter", "length_fit"}   # the data are fitted well
     rev = arm.revolute
     if rev.any() and readings.size:
         spans = np.rad2deg(readings[:, rev].max(axis=0) - readings[:, rev].min(axis=0))
@@ -174,12 +175,21 @@ def likely_causes(checks, arm: ArmModel, x: np.ndarray, free: np.ndarray, readin
         nom = np.array([a for a, _ in lengths])
         err = np.array([b for _, b in lengths])
         scale = float(np.dot(nom, err) / np.dot(nom, nom))
-        fits = not failed & {"position_improved", "hole_scatter", "length_fit"}   # a good fit of a wrong scale
         if fits and abs(scale) > SCALE_HINT and np.all(np.sign(err * nom) == np.sign(scale)):
             causes.append(f"board pitch: every fitted link is about {100 * scale:+.2f} % off its nominal length, as if "
                           f"the board's distances were off by that much; the session says {pitch_mm:g} mm between "
                           f"holes, {pitch_mm / (1 + scale):.4g} mm would match the arm (check --pitch-mm or "
                           "/board pitch_mm and the certified hole positions)")
+    if fits and not causes and "search_box" in failed:
+        v = np.asarray(x, dtype=np.float64)[free]
+        excess = np.maximum(np.maximum(lower - v, v - upper), 0.0) / (upper - lower)
+        k = int(np.argmax(excess))
+        j, f = divmod(int(free[k]), 5)
+        unit = "mm" if FIELDS[f] in ("l", "d") else "rad"
+        causes.append(f"the search box: the fit reached the noise floor with {FIELDS[f]}{j + 1} = {v[k]:+.6g} {unit}, "
+                      f"outside the box [{lower[k]:+.6g}, {upper[k]:+.6g}] {unit} the search was told errors lie in; "
+                      "if that is the arm (for example encoder zeros that were never set), calibrate with an "
+                      "optimizer config whose bounds hold it (theta_rad: 3.1416 for unknown encoder zeros)")
     if "hole_pairs" in failed:
         causes.append("too few holes: the length statistics rest on fewer than 3 independent hole distances, which "
                       "the fit can match exactly; probe at least 4 holes of the board")

@@ -250,6 +250,12 @@ def test_7_encoder_zeros_far_off_give_the_in_box_table(work):
         assert -np.pi < row["theta"] <= np.pi and abs(row["alpha"]) < 0.1 and abs(row["beta"]) < 0.1, (j, row)
         assert abs(row["l"]) < 1.0 and abs(row["d"]) < 1.0, (j, row)
     assert doc["plausible"] is True
+    # with the default box (theta +-0.01) the same arm cannot be represented: the fit still reaches the
+    # floor, and says where it left the box, with no l4 -> -l4 alias in the table
+    r = ccmma(work, "calibrate", "z.h5", "-o", "Zd", "-q")
+    implausible(r, "the search box")
+    doc = yaml.safe_load((work / "Zd.yaml").read_text())
+    assert all(abs(row["l"]) < 1.0 and abs(row["alpha"]) < 0.1 and abs(row["beta"]) < 0.1 for row in doc["errors"])
 
 
 def test_8_provenance_is_the_hash_of_the_bytes_fitted(work, tmp_path):
