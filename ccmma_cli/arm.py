@@ -24,8 +24,10 @@ JOINT_TYPES = ("prismatic", "revolute")
 ARM_FORMAT = "ccmma-arm"
 ARM_FORMAT_VERSION = 1
 
-_TOP_KEYS = {"format", "format_version", "name", "joints", "tool_mm", "description", "assumptions"}
-_JOINT_KEYS = {"type", "name", "l", "d", "alpha", "beta", "theta", "range", "range_deg"}
+_TOP_KEYS = {"format", "format_version", "name", "joints", "tool_mm", "description", "assumptions",
+             "tool_cte_per_K"}
+_JOINT_KEYS = {"type", "name", "l", "d", "alpha", "beta", "theta", "range", "range_deg", "cte_per_K"}
+MAX_CTE_PER_K = 1e-3     # far beyond any solid (aluminium 23e-6, PTFE 1.3e-4): a typo, not a material
 
 
 def parameter_names(n_joints: int) -> tuple[str, ...]:
@@ -52,13 +54,18 @@ class ArmModel:
     description: str = ""
     assumptions: tuple[str, ...] = ()
     source: str = ""
+    cte_per_K: np.ndarray | None = None   # (J,) expansion of each joint's l and d; None: all 0
+    tool_cte_per_K: float = 0.0           # expansion of tool_mm
 
     def __post_init__(self) -> None:
+        cte = np.zeros(len(self.joint_types)) if self.cte_per_K is None else self.cte_per_K
+        object.__setattr__(self, "cte_per_K", _readonly(cte))
         object.__setattr__(self, "nominal", _readonly(self.nominal))
         object.__setattr__(self, "ranges", _readonly(self.ranges))
         object.__setattr__(self, "tool_mm", _readonly(self.tool_mm))
         J = len(self.joint_types)
-        if self.nominal.shape != (J, 5) or self.ranges.shape != (J, 2) or self.tool_mm.shape != (3,):
+        if self.nominal.shape != (J, 5) or self.ranges.shape != (J, 2) or self.tool_mm.shape != (3,) \
+                or self.cte_per_K.shape != (J,):
             raise ConfigError("inconsistent arm arrays", path=self.source or self.name)
 
     @property
@@ -95,6 +102,8 @@ class ArmModel:
             entry: dict = {"type": self.joint_types[j], "name": self.joint_names[j]}
             entry.update({f: float(self.nominal[j, k]) for k, f in enumerate(FIELDS)})
             entry["range"] = [float(self.ranges[j, 0]), float(self.ranges[j, 1])]
+            if self.cte_per_K[j]:
+                entry["cte_per_K"] = float(self.cte_per_K[j])
             joints.append(entry)
         out = {"format": ARM_FORMAT, "format_version": ARM_FORMAT_VERSION, "name": self.name,
                "joints": joints, "tool_mm": [float(v) for v in self.tool_mm]}
@@ -102,7 +111,14 @@ class ArmModel:
             out["description"] = self.description
         if self.assumptions:
             out["assumptions"] = list(self.assumptions)
+        if self.tool_cte_per_K:
+            out["tool_cte_per_K"] = float(self.tool_cte_per_K)
         return out
+
+    @property
+    def thermal(self) -> bool:
+        """True when any length of the arm expands with temperature."""
+        return bool(np.any(self.cte_per_K) or self.tool_cte_per_K)
 
 
 def finite_float(value) -> float | None:
@@ -166,7 +182,7 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
     joints = doc.get("joints")
     if not isinstance(joints, list) or not joints:
         raise ConfigError("expected a non-empty list of joints", path=path, field="joints")
-    types, names, nominal, ranges = [], [], [], []
+    types, names, nominal, ranges, cte = [], [], [], [], []
     for j, jd in enumerate(joints):
         where = f"joints[{j}]"
         if not isinstance(jd, dict):
@@ -185,6 +201,7 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
             raise ConfigError("expected a non-empty string", path=path, field=f"{where}.name")
         names.append(jname)
         nominal.append([_number(jd.get(f, 0.0), path, f"{where}.{f}") for f in FIELDS])
+        cte.append(_cte(jd.get("cte_per_K", 0.0), path, f"{where}.cte_per_K"))
         if "range" in jd and "range_deg" in jd:
             raise ConfigError("give either 'range' or 'range_deg', not both", path=path,
                               field=f"{where}.range")
@@ -214,7 +231,17 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
         raise ConfigError("expected a list of strings", path=path, field="assumptions")
     return ArmModel(name=name, joint_types=tuple(types), joint_names=tuple(names),
                     nominal=np.array(nominal), ranges=np.array(ranges), tool_mm=np.array(tool),
-                    description=desc, assumptions=tuple(assumptions), source=source)
+                    description=desc, assumptions=tuple(assumptions), source=source, cte_per_K=np.array(cte),
+                    tool_cte_per_K=_cte(doc.get("tool_cte_per_K", 0.0), path, "tool_cte_per_K"))
+
+
+def _cte(value, path, field) -> float:
+    """A linear expansion coefficient, 1/K: a number with |value| <= MAX_CTE_PER_K."""
+    v = _number(value, path, field)
+    if abs(v) > MAX_CTE_PER_K:
+        raise ConfigError(f"expected a linear expansion coefficient in 1/K (aluminium 23e-6, steel 11.5e-6), found "
+                          f"{short_repr(value)}", path=path, field=field, fix="write it in 1/K, e.g. 2.3e-5")
+    return v
 
 
 def config_dirs() -> list[Path]:

@@ -74,6 +74,11 @@ def session_warnings(arm: ArmModel, session: Session) -> list[str]:
             out.append(f"placement {int(p)} has only one hole ({int(np.sum(session.placement == p))} samples): "
                        "it adds repeatability but no length information")
     out += range_warnings(session, arm)
+    if session.board_temperature_C is not None or session.arm_temperature_C is not None or arm.thermal:
+        # read and checked, not yet applied in the fit: say so rather than let the numbers look referred to 20 °C
+        out.append("the session or the arm carries temperatures / expansion coefficients, which this version reads "
+                   "and checks but does not yet apply: the errors are identified at the session's temperatures, "
+                   "not referred to 20 °C")
     return out
 
 

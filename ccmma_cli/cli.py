@@ -186,10 +186,22 @@ def inspect(
         t.add_column("placement")
         t.add_column("samples", justify="right")
         t.add_column("holes (samples)")
+        thermal = info["board_cte_per_K"] is not None or info["arm_temperature"] is not None
+        if thermal:
+            t.add_column("board °C", justify="right")
+            t.add_column("arm °C (min-max)", justify="right")
         for p in info["placements"]:
-            t.add_row(str(p["placement"]), str(p["n_samples"]),
-                      " ".join(f"{h['hole']}:{h['n_samples']}" for h in p["holes"]))
+            cells = [str(p["placement"]), str(p["n_samples"]), " ".join(f"{h['hole']}:{h['n_samples']}"
+                                                                        for h in p["holes"])]
+            if thermal:
+                arm_c = p.get("arm_C")
+                cells += [f"{p['board_C']:.2f}" if "board_C" in p else "-",
+                          f"{arm_c['min']:.2f}-{arm_c['max']:.2f}" if arm_c else "-"]
+            t.add_row(*cells)
         out.print(t)
+        if thermal:
+            out.print(f"board expansion {_fmt(info['board_cte_per_K'] or 0.0, 7)} /K; arm temperatures "
+                      f"{info['arm_temperature'] or 'absent'}")
         t = Table(title="joint readings covered")
         for c in ("joint", "name", "unit in file", "min", "max"):
             t.add_column(c, justify="right" if c in ("min", "max") else "left")

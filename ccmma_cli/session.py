@@ -55,6 +55,9 @@ class Session:
     has_truth: bool = False
     source: str = ""
     sha256: str = ""                # of the bytes read (hashed before and after the read: see read_session)
+    board_cte_per_K: float | None = None           # /board attr cte_per_K
+    board_temperature_C: np.ndarray | None = None  # (P,) per placement index, /temperature/board_C
+    arm_temperature_C: np.ndarray | None = None    # (N,) or (N, J), /temperature/arm_C
 
     @property
     def n_samples(self) -> int:
@@ -525,11 +528,67 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
     check_samples_per_hole(placement, hole, path, "/hole")
 
     has_truth = f"/{TRUTH_GROUP}" in f      # a link already checked to be an ordinary hard link
+    thermal = _read_temperatures(f, board, path, n, n_joints, int(placement.max()) + 1)
 
     return Session(arm_name=arm_name, readings=readings, hole=hole, placement=placement,
                    pitch_mm=float(pitch_mm), n_holes=int(n_holes), board_positions_mm=board_positions,
                    units=tuple(units), created=created, time_s=time_s,
-                   board_positions_certified=certified, meta=meta, has_truth=has_truth, source=path)
+                   board_positions_certified=certified, meta=meta, has_truth=has_truth, source=path, **thermal)
+
+
+TEMPERATURE_RANGE_C = (0.0, 50.0)      # a shop floor, not a furnace: outside it is a unit or sensor error
+MAX_CTE_PER_K = 1e-3
+
+
+def _read_temperatures(f: h5py.File, board: h5py.Group, path: str, n: int, n_joints: int, n_placements: int) -> dict:
+    """The optional thermal fields: /board attr cte_per_K, /temperature/board_C (P,) and
+    /temperature/arm_C (N,) or (N, J), in °C, each checked for shape, finiteness and range."""
+    out: dict = {}
+    if "cte_per_K" in board.attrs:
+        cte = _to_float(board.attrs["cte_per_K"])
+        if cte is None or not math.isfinite(cte) or abs(cte) > MAX_CTE_PER_K:
+            raise SessionError(f"expected the board's linear expansion coefficient in 1/K (steel 11.5e-6, invar "
+                               f"1.2e-6), found {_found(board.attrs['cte_per_K'])}", path=path,
+                               field="/board attr cte_per_K", fix="Write it in 1/K, e.g. 1.15e-5")
+        out["board_cte_per_K"] = float(cte)
+    if "temperature" not in f:
+        return out
+    group = f["temperature"]
+    if not isinstance(group, h5py.Group):
+        raise SessionError(f"expected a group, found a {type(group).__name__}", path=path, field="/temperature",
+                           fix="Store board_C and arm_C as datasets in a group /temperature")
+    unknown = sorted(set(group) - {"board_C", "arm_C"})
+    if unknown:
+        raise SessionError(f"unknown dataset {unknown[0]!r}; allowed: board_C, arm_C", path=path,
+                           field=f"/temperature/{unknown[0]}", fix="Remove or rename it")
+    shapes = {"board_C": ([(n_placements,)], f"({n_placements},): one per placement index"),
+              "arm_C": ([(n,), (n, n_joints)], f"({n},) or ({n}, {n_joints}): per sample, or per sample and joint")}
+    for name, (allowed, expected) in shapes.items():
+        if name not in group:
+            continue
+        field_name = f"/temperature/{name}"
+        ds = group[name]
+        if not isinstance(ds, h5py.Dataset):
+            raise SessionError(f"expected a dataset, found a {type(ds).__name__}", path=path, field=field_name)
+        _check_kind(ds, "f", "a floating-point dataset (float64, °C)", path)
+        if ds.shape not in allowed:
+            raise SessionError(f"expected shape {expected}, found {ds.shape}", path=path, field=field_name,
+                               fix="One temperature per placement (board) or per sample (arm), in °C")
+        values = np.ascontiguousarray(ds[()], dtype=np.float64)
+        _check_finite(values.reshape(values.shape[0], -1), path, field_name, "row",
+                      fix="Repair or drop the temperatures (they are optional)")
+        lo, hi = TEMPERATURE_RANGE_C
+        if np.any((values < lo) | (values > hi)):
+            bad = values[(values < lo) | (values > hi)]
+            raise SessionError(f"expected temperatures in °C between {lo:g} and {hi:g}, found {bad.flat[0]:g} "
+                               f"({bad.size} value(s) outside)", path=path, field=field_name,
+                               fix="Temperatures are in degrees Celsius; check the sensor and its unit")
+        out["board_temperature_C" if name == "board_C" else "arm_temperature_C"] = values
+    if "board_temperature_C" in out and "board_cte_per_K" not in out:
+        raise SessionError("a board temperature is given but not the board's expansion coefficient", path=path,
+                           field="/board attr cte_per_K", fix="Add /board attribute cte_per_K in 1/K (steel "
+                           "11.5e-6), or remove /temperature/board_C")
+    return out
 
 
 def read_truth(path: str | os.PathLike) -> Truth | None:
@@ -713,6 +772,11 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
             board = f.create_group("board")
             board.attrs["pitch_mm"] = np.float64(pitch_mm)
             board.attrs["n_holes"] = np.int64(n_holes)
+            if session.board_cte_per_K is not None:
+                board.attrs["cte_per_K"] = np.float64(session.board_cte_per_K)
+            for name, values in (("board_C", session.board_temperature_C), ("arm_C", session.arm_temperature_C)):
+                if values is not None:
+                    f.create_dataset(f"temperature/{name}", data=np.asarray(values, dtype=np.float64))
             if positions is not None:
                 board.create_dataset("positions_mm", data=positions, dtype=np.float64)
             if truth_errors is not None:
@@ -752,9 +816,14 @@ def describe_session(session: Session, arm=None) -> dict:
     for p in np.unique(session.placement):
         mask = session.placement == p
         holes, counts = np.unique(session.hole[mask], return_counts=True)
-        placements.append({"placement": int(p), "n_samples": int(mask.sum()),
-                           "holes": [{"hole": int(h), "n_samples": int(c)} for h, c in zip(holes, counts,
-                                                                                            strict=True)]})
+        entry = {"placement": int(p), "n_samples": int(mask.sum()),
+                 "holes": [{"hole": int(h), "n_samples": int(c)} for h, c in zip(holes, counts, strict=True)]}
+        if session.board_temperature_C is not None:
+            entry["board_C"] = float(session.board_temperature_C[int(p)])
+        if session.arm_temperature_C is not None:
+            t = session.arm_temperature_C[mask]
+            entry["arm_C"] = {"min": float(t.min()), "max": float(t.max())}
+        placements.append(entry)
     joint_ranges = []
     for j in range(n_joints):
         col = session.readings[:, j]
@@ -771,7 +840,10 @@ def describe_session(session: Session, arm=None) -> dict:
            "board_positions_certified": bool(session.board_positions_certified),
            "board_positions_mm": session.board_positions_mm.tolist(),
            "n_placements": len(placements), "placements": placements, "joint_ranges": joint_ranges,
-           "has_truth": bool(session.has_truth), "meta": {str(k): str(v) for k, v in session.meta.items()}}
+           "has_truth": bool(session.has_truth), "meta": {str(k): str(v) for k, v in session.meta.items()},
+           "board_cte_per_K": session.board_cte_per_K,
+           "arm_temperature": None if session.arm_temperature_C is None else
+           ("per sample" if session.arm_temperature_C.ndim == 1 else "per sample and joint")}
     if session.time_s is not None and session.time_s.size:
         t0, t1 = float(session.time_s.min()), float(session.time_s.max())
         out["time_s"] = {"start": t0, "end": t1, "span": t1 - t0}
