@@ -105,7 +105,7 @@ def _fmt(v: float, digits: int = 4) -> str:
 def simulate(
     output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write (.h5).")],
     arm: Annotated[str, typer.Option(help="Arm config: a path or a name in configs/.")] = "ccmma-4dof",
-    errors: Annotated[str, typer.Option(help="True errors: paper (MODEL.md Table 2), zero, random, "
+    errors: Annotated[str, typer.Option(help="True errors: paper (docs/MODEL.md §2, Table 2), zero, random, "
                                              "or a YAML file.")] = "paper",
     error_scale: Annotated[float, typer.Option(help="Scale of --errors random.")] = 1.0,
     seed: Annotated[int, typer.Option(help="Seed of the one random generator.")] = 0,
@@ -221,7 +221,7 @@ def _stats_table(title: str, rep: dict) -> Table:
 
 def _render_calibration(doc: dict, yaml_path: Path, h5_path: Path) -> None:
     st = doc["stats"]
-    out.print(_stats_table("errors, mm (MODEL.md §6; the paper's Figures 7 and 8)", st))
+    out.print(_stats_table("errors, mm (docs/MODEL.md §6; the paper's Figures 7 and 8)", st))
     imp = st["improvement"]
     out.print(f"improvement: mean position error {imp['position_mean']:.2f}x, "
               f"max length error {imp['length_max']:.2f}x")

@@ -6,7 +6,7 @@ length so that one unit of every column is about one mm of probe motion.
 
 Rigid motions: a distance objective cannot see a rigid motion of one placement's points, but
 the vector residuals e_r = p_r - c turn with a rotation (their column is omega x e_r, as large
-as the current misfit; MODEL.md §5, "Caution"). So before ranking the columns we project out, per
+as the current misfit; MODEL.md §5.2). So before ranking the columns we project out, per
 placement, the three directions omega x e_r. A parameter that only rotates or translates a
 placement then has a column of rounding size wherever it is evaluated, at the nominal model as
 well as at the solution, and the tolerance separates physics from noise instead of misfit.

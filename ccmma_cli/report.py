@@ -610,7 +610,7 @@ def render_html(fit: Fitted, tables: dict, session_reports: list[dict], calibrat
         p.append(f'<p class="muted">note: {_e(n)}</p>')
 
     p.append('<h2 id="statistics">Statistics before and after</h2>')
-    p.append(f"<p>MODEL.md §6, {used_note}. Improvement: mean position error {imp['position_mean']:.2f}×, "
+    p.append(f"<p>docs/MODEL.md §6, {used_note}. Improvement: mean position error {imp['position_mean']:.2f}×, "
              f"max length error {imp['length_max']:.2f}×.</p>")
     p.append(_stats_table("stats", "errors, mm (position: |p − c| per sample; length: per hole pair)", tables))
     p.append(_figure("position_errors", "Histogram of the position errors before and after calibration, log "

@@ -161,9 +161,9 @@ def _to_python(value):
 # Reading
 # --------------------------------------------------------------------------------------------
 
-_FIX_RECORD = "Record or export the session again with ccmma (FORMATS.md, 'Session file (HDF5)')"
+_FIX_RECORD = "Record or export the session again with ccmma (docs/FORMATS.md §2)"
 _FIX_NOT_SESSION = ("Is this a ccmma session file? Sessions are written by ccmma; "
-                     "see FORMATS.md, 'Session file (HDF5)'")
+                     "see docs/FORMATS.md §2")
 _FIX_CORRUPT = ("Check that the copy is complete (compare its size or SHA-256 with the original) "
                 "or export the session again")
 
@@ -299,7 +299,7 @@ def _check_kind(ds: h5py.Dataset, kinds: str, expected: str, path: str) -> None:
 def _check_shape(ds: h5py.Dataset, shape: tuple[int, ...], expected: str, path: str) -> None:
     if ds.shape != shape:
         raise SessionError(f"expected shape {expected}, found {ds.shape}", path=path, field=ds.name,
-                           fix="Every dataset must have one entry per sample (FORMATS.md)")
+                           fix="Every dataset must have one entry per sample (docs/FORMATS.md §2)")
 
 
 def _check_finite(values: np.ndarray, path: str, field_name: str, what: str,
