@@ -320,6 +320,19 @@ def probe(arm_doc: dict, table: np.ndarray, q: np.ndarray) -> np.ndarray:
     return (T @ tool)[:, :3]
 
 
+@pytest.mark.parametrize("name", ["ccmma-4dof", "compact-4dof"])
+def test_the_model_as_documented_is_the_model_computed(name):
+    """docs/MODEL.md §1 (Eq. 1 as printed, readings added to theta or d, the tool in the last
+    frame) implemented here agrees with ccmma's kinematics, for large random errors."""
+    from ccmma_cli.kinematics import positions
+    arm_doc = yaml.safe_load((REPO / "configs" / f"{name}.yaml").read_text(encoding="utf-8"))
+    rng = np.random.default_rng(5)
+    table = rng.normal(size=(4, 5)) * [0.5, 0.5, 0.02, 0.02, 0.02]
+    q = np.column_stack([rng.uniform(-300, 300, 200), rng.uniform(-2.5, 2.5, (200, 3))])
+    expected = positions(arm_module.load_arm(name), q, table)
+    assert np.max(np.abs(probe(arm_doc, table, q) - expected)) < 1e-9
+
+
 def readings_for(arm_doc, table, targets, rng):
     """Readings (z1, q2, q3, q4) that put the true arm's probe on `targets`: the nominal planar
     solution for a random heading of the last link and a random elbow, then Newton on (z1, q2, q3)
