@@ -4,6 +4,7 @@ call the library and render; library errors (CcmmaError) become one paragraph an
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import gc
 import json
 import os
@@ -81,6 +82,17 @@ def _arm(name_or_path: str):
     return load_arm(name_or_path)
 
 
+def _triple(text: str, option: str) -> np.ndarray:
+    """'X,Y,Z' -> three finite floats, or a BadParameter naming the option."""
+    try:
+        values = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        values = np.zeros(0)
+    if values.shape != (3,) or not np.all(np.isfinite(values)):
+        raise typer.BadParameter(f"expected three numbers X,Y,Z in mm, found {text!r}", param_hint=option)
+    return values
+
+
 def _json_safe(obj):
     """NaN / inf (an undefined statistic, e.g. no hole pairs) as null: strict JSON has no NaN."""
     if isinstance(obj, dict):
@@ -122,6 +134,8 @@ def simulate(
     seating_noise_mm: Annotated[float, typer.Option(min=0, help="Needle seating noise per axis.")] = 0.015,
     outliers: Annotated[float, typer.Option(min=0, max=0.5, help="Fraction of slipped-needle samples.")] = 0.0,
     angle_unit: Annotated[str, typer.Option(help="Unit of revolute columns in the file: rad or deg.")] = "rad",
+    tool_mm: Annotated[str | None, typer.Option(help="The true probe tip X,Y,Z in the last frame, mm, in place of "
+                                                     "the arm config's (recorded under /truth).")] = None,
     force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
     quiet: QUIET = False,
 ):
@@ -142,9 +156,11 @@ def simulate(
         places = [Placement.parse(p) for p in (placement or ["700,-450,0,90"])]
         noise = NoiseModel(revolute_rad=revolute_noise_rad, prismatic_mm=prismatic_noise_mm,
                            seating_mm=seating_noise_mm, outlier_fraction=outliers)
-        session, truth = simulate_session(model, table, places, n_holes=holes, pitch_mm=pitch_mm,
+        true_arm = model if tool_mm is None else dataclasses.replace(model, tool_mm=_triple(tool_mm, "--tool-mm"))
+        session, truth = simulate_session(true_arm, table, places, n_holes=holes, pitch_mm=pitch_mm,
                                           poses_per_hole=poses_per_hole, noise=noise, seed=seed,
                                           angle_unit=angle_unit)
+        truth = dataclasses.replace(truth, attrs={**(truth.attrs or {}), "tool_mm": list(true_arm.tool_mm)})
         write_session(output, session, truth, force=force, angle_unit=angle_unit, inputs=inputs)
         _note(f"wrote {output}: {session.n_samples} samples, {len(places)} placement(s), "
                   f"{holes} holes, arm {model.name}, errors '{errors}'")
@@ -154,16 +170,20 @@ def simulate(
 
 @app.command()
 def inspect(
-    session: Annotated[Path, typer.Argument(help="Session file (.h5).")],
+    session: Annotated[Path, typer.Argument(help="Session file (.h5), or a calibration (NAME.yaml or NAME.h5).")],
     arm: Annotated[str | None, typer.Option(help="Arm config for joint names (default: the "
                                                  "session's arm, if found).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
     quiet: QUIET = False,
 ):
-    """Summarise a session file: arm, samples per hole and placement, joint ranges, units."""
+    """Summarise a session file (arm, samples per hole and placement, joint ranges, units) or a calibration."""
     _state["quiet"] = quiet
     with _edge():
+        from ccmma_cli.result import is_calibration_file
         from ccmma_cli.session import describe_session, read_session
+        if session.is_file() and is_calibration_file(session):
+            _inspect_calibration(session, as_json)
+            return
         s = read_session(session)
         model = None
         try:
@@ -214,6 +234,26 @@ def inspect(
         out.print(t)
         for w in info.get("arm_warnings", []):
             err.print(f"warning: {w}")
+
+
+def _inspect_calibration(path: Path, as_json: bool) -> None:
+    from ccmma_cli.result import describe_calibration, read_calibration
+    info = describe_calibration(read_calibration(path, allow_implausible=True))
+    if as_json:
+        _print_json(info)
+        return
+    out.print(f"{path}: calibration of arm {info['arm']} ({info['n_joints']} joints), {len(info['identified'])} "
+              f"identified errors, created {info['created'] or '-'}, fitted on {info['session'] or '-'}")
+    out.print("plausibility: " + ("all checks passed" if info["plausible"] is not False
+                                  else "IMPLAUSIBLE (" + ", ".join(info["failed_checks"]) + ")"))
+    out.print("probe tip (tool_mm): " + ", ".join(f"{v:+.4f}" for v in info["tool_mm"]) + " mm")
+    if "probe" in info:
+        pr = info["probe"]
+        unc = pr["tool_uncertainty_mm"] or {}
+        out.print("qualified probe: " + "; ".join(f"{k} {pr['tool_mm'][i]:+.4f} ± {unc[k]:.4f}" if k in unc else
+                                                   f"{k} {pr['tool_mm'][i]:+.4f} (kept)"
+                                                   for i, k in enumerate(("tool_x", "tool_y", "tool_z")))
+                  + f" mm; before: {', '.join(f'{v:+.4f}' for v in pr['previous_tool_mm'])}")
 
 
 # ------------------------------------------------------------------------------------ calibrate
@@ -557,6 +597,67 @@ def measure(
             if env is not None:
                 _render_envelope(env)
         _note(f"wrote {output}: {points.shape[0]} points, arm {cal.arm.name}")
+
+
+# ------------------------------------------------------------------------------------ probe
+
+def _render_probe(doc: dict) -> None:
+    pr = doc["probe"]
+    t = Table(title="probe tip offset in the last frame, mm")
+    for c in ("component", "before", "after", "uncertainty (1 sigma)", "status"):
+        t.add_column(c, justify="left" if c in ("component", "status") else "right")
+    for k, name in enumerate(("tool_x", "tool_y", "tool_z")):
+        unc = pr["tool_uncertainty_mm"].get(name)
+        t.add_row(name, f"{pr['previous_tool_mm'][k]:+.4f}", f"{pr['tool_mm'][k]:+.4f}",
+                  "-" if unc is None else f"{unc:.4f}", "identified" if unc is not None else "kept")
+    out.print(t)
+    for name in pr["fixed"]:
+        out.print(f"{name} not identified: {pr['fixed_reasons'][name]}")
+    t = Table(title="single-point articulation L_DIA = 2 max |p - c| per hole, mm")
+    for c in ("session", "placement", "hole", "samples", "before", "after"):
+        t.add_column(c, justify="left" if c == "session" else "right")
+    for r in pr["ldia"]:
+        t.add_row(Path(r["session"]).name, str(r["placement"]), str(r["hole"]), str(r["samples"]),
+                  _fmt(r["before_mm"]), _fmt(r["after_mm"]))
+    out.print(t)
+
+
+@app.command()
+def probe(
+    calibration: Annotated[Path, typer.Argument(help="Calibration of the arm (NAME.yaml with NAME.h5 beside it).")],
+    sessions: Annotated[list[Path], typer.Argument(help="Hole sessions probed with the new probe (one hole is "
+                                                        "enough; more holes add the board's distances).")],
+    output: Annotated[str, typer.Option("-o", "--output", help="Output NAME: writes NAME.yaml and NAME.h5, the "
+                                        "calibration with the new probe.")],
+    config: Annotated[str | None, typer.Option(help="Optimizer config (its identifiability tolerance).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the new calibration document as JSON.")] = False,
+    force: Annotated[bool, typer.Option(help="Overwrite a previous output.")] = False,
+    quiet: QUIET = False,
+):
+    """Qualify a new probe on a calibrated arm: keep the arm's errors, identify the probe's tip offset."""
+    _state["quiet"] = quiet
+    with _edge():
+        from ccmma_cli import probe as pq
+        from ccmma_cli.atomic import guard
+        from ccmma_cli.result import CALIBRATION_KIND, output_paths, read_calibration, write_probe_calibration
+        from ccmma_cli.session import read_session, session_sha256
+        from ccmma_cli.settings import load_optimizer
+        from ccmma_cli.verify import check_arm
+        yaml_path, h5_path = output_paths(output, default=Path(calibration).stem + ".probe")
+        inputs = [*output_paths(Path(calibration).with_suffix("")), *sessions]
+        guard([(yaml_path, CALIBRATION_KIND), (h5_path, CALIBRATION_KIND)], inputs, force)
+        cal = read_calibration(calibration)
+        loaded = [read_session(p) for p in sessions]
+        for s in loaded:
+            check_arm(cal, s)
+        fit = pq.qualify_sessions(cal.arm, cal.errors, loaded, load_optimizer(config).tolerance)
+        probe_doc = pq.probe_document(fit, cal.arm.tool_mm, str(calibration), session_sha256(calibration), loaded)
+        yaml_path, h5_path, doc = write_probe_calibration(yaml_path, cal, probe_doc, force=force, inputs=inputs)
+        if as_json:
+            _print_json(doc)
+        else:
+            _render_probe(doc)
+        _note(f"wrote {yaml_path} and {h5_path}")
 
 
 # ------------------------------------------------------------------------------------ report

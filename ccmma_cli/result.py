@@ -310,3 +310,51 @@ def read_calibration(path: str | os.PathLike, allow_implausible: bool = False) -
                                fix="fix the session or the configs and calibrate again, or pass --allow-implausible "
                                    "to use it anyway")
     return cal
+
+
+def write_probe_calibration(name: str | os.PathLike, base: CalibrationModel, probe_doc: dict, force: bool = False,
+                            inputs=(), command: list[str] | None = None) -> tuple[Path, Path, dict]:
+    """A calibration pair for a new probe on a calibrated arm: the base calibration's document and
+    arrays as they were (its errors, statistics and checks are the arm's), with `arm_config.tool_mm`
+    replaced by the qualified probe and a `probe` mapping (docs/FORMATS.md §7.1). NAME.h5 is a copy
+    of the base's NAME.h5 with the new document."""
+    import copy
+    base_yaml, base_h5 = output_paths(Path(base.source).with_suffix(""))
+    if not base_h5.is_file():
+        raise CalibrationError(f"the calibration's HDF5 file {base_h5.name} is not beside it", path=base.source,
+                               fix="keep NAME.yaml and NAME.h5 together (both are written by calibrate)")
+    yaml_path, h5_path = output_paths(name)
+    doc = copy.deepcopy(base.document)
+    doc.pop("run", None)
+    doc["arm_config"]["tool_mm"] = [float(v) for v in probe_doc["tool_mm"]]
+    doc["probe"] = plain(probe_doc)
+    import numba
+    doc["run"] = plain({"created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+                        "command": " ".join(command if command is not None else sys.argv),
+                        "threads": int(numba.get_num_threads())})
+    text = yaml.safe_dump(doc, sort_keys=False, allow_unicode=True, width=100)
+    targets = [(h5_path, CALIBRATION_KIND), (yaml_path, CALIBRATION_KIND)]
+    with atomic_outputs(targets, force, [*inputs, base_yaml, base_h5]) as (tmp_h5, tmp_yaml):
+        with h5py.File(base_h5, "r") as src, hdf5_file(tmp_h5) as f:
+            for key, value in src.attrs.items():
+                f.attrs[key] = value
+            for key in src:
+                src.copy(src[key], f, name=key)
+            f.attrs["document_yaml"] = text
+        tmp_yaml.write_text(text, encoding="utf-8")
+    return yaml_path, h5_path, doc
+
+
+def describe_calibration(cal: CalibrationModel) -> dict:
+    """What `ccmma inspect NAME.yaml` shows of a calibration: plain types."""
+    doc = cal.document
+    out = {"file": cal.source, "arm": cal.arm.name, "n_joints": cal.arm.n_joints,
+           "tool_mm": [float(v) for v in cal.arm.tool_mm], "plausible": doc.get("plausible"),
+           "failed_checks": [c.get("name") for c in cal.failed_checks],
+           "identified": list(doc.get("identified") or []), "session": (doc.get("session") or {}).get("path"),
+           "created": (doc.get("run") or {}).get("created")}
+    if "probe" in doc:
+        pr = doc["probe"]
+        out["probe"] = {k: pr.get(k) for k in ("tool_mm", "previous_tool_mm", "tool_uncertainty_mm", "identified",
+                                               "fixed", "fixed_reasons")}
+    return plain(out)

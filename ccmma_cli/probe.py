@@ -1,0 +1,213 @@
+"""Probe qualification: identify a new probe's tip offset on an arm that is already calibrated.
+
+The arm's identified errors stay as they are; only the probe tip offset t (mm, in the last
+joint's frame) is fitted. The tip of sample r is p_r = o_r + R_r t, where o_r and R_r are the last
+frame's origin and rotation (the kinematics with the calibrated errors): the positions are linear
+in t. The objective is the calibration's (docs/MODEL.md §4): every sample of one hole must give
+one point, and the hole centroids must be their certified distances apart. Gauss-Newton on the
+three components converges in a few steps (the repeatability part is linear).
+
+Identifiability as in calibrate: a pivoted QR of the Jacobian (columns in mm per mm, no scaling
+needed) with the optimizer config's tolerance; a component beyond the rank keeps the value the
+calibration had, with the reason. On an arm whose joints all turn about parallel axes, the last
+frame's z axis keeps one direction in every pose, so the offset along it moves every point by the
+same vector: no hole, and no distance, can see it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from ccmma_cli.arm import ArmModel
+from ccmma_cli.errors import CalibrationError
+from ccmma_cli.kinematics import positions_population
+from ccmma_cli.objective import Design, make_design
+
+COMPONENTS = ("tool_x", "tool_y", "tool_z")
+
+
+def frames(arm: ArmModel, errors: np.ndarray, readings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The last frame of every sample: origins (N, 3) and rotations (N, 3, 3), column k the frame's
+    k-th axis in the base frame, from the kinematics with a zero tool and the three unit tools."""
+    cols = []
+    for tool in np.vstack([np.zeros(3), np.eye(3)]):
+        probe_arm = dataclasses.replace(arm, tool_mm=tool)
+        cols.append(positions_population(probe_arm, readings, np.asarray(errors)[None])[0])
+    origin = cols[0]
+    rotation = np.stack([c - origin for c in cols[1:]], axis=2)
+    return origin, rotation
+
+
+@dataclass(frozen=True, eq=False)
+class ProbeFit:
+    tool_mm: np.ndarray                 # (3,) the new tip offset (fixed components as before)
+    uncertainty_mm: dict                # identified component -> standard uncertainty, mm
+    identified: tuple[str, ...]
+    fixed: tuple[str, ...]
+    reasons: dict                       # fixed component -> why
+    strength: dict                      # component -> |R_kk| / |R_00|
+    ldia_before_mm: list                # per hole group: {placement, hole, samples, ldia_mm}
+    ldia_after_mm: list
+    objective_before: float
+    objective_after: float
+    iterations: int
+    dof: int
+
+
+def _residuals(origin, rotation, design: Design, t: np.ndarray):
+    """Residual vector [e_r (3N), sqrt(w) l_ab (K)] at tool t, its Jacobian (m, 3), and the centroids."""
+    p = origin + np.einsum("nij,j->ni", rotation, t)
+    d = design
+    idx = d.order
+    starts = d.group_start[:-1]
+    counts = d.group_count[:, None]
+    c = np.add.reduceat(p[idx], starts, axis=0) / counts
+    Rbar = np.add.reduceat(rotation[idx], starts, axis=0) / counts[:, :, None]
+    e = p - c[d.labels]
+    Je = rotation - Rbar[d.labels]                                   # (N, 3, 3)
+    diff = c[d.pair_a] - c[d.pair_b]
+    dist = np.linalg.norm(diff, axis=1)
+    sw = np.sqrt(d.pair_weight)
+    ell = sw * (dist - d.pair_dist_mm)
+    u = diff / np.maximum(dist, 1e-300)[:, None]
+    Jl = sw[:, None] * np.einsum("ki,kij->kj", u, Rbar[d.pair_a] - Rbar[d.pair_b])
+    r = np.concatenate([e.ravel(), ell])
+    J = np.concatenate([Je.reshape(-1, 3), Jl], axis=0)
+    return r, J, p, c
+
+
+def ldia_table(p: np.ndarray, centroids: np.ndarray, design: Design) -> list[dict]:
+    """Per hole group: L_DIA = 2 max |p_k - c| (mm), the single-point articulation diameter."""
+    rows = []
+    for g in range(design.n_groups):
+        idx = design.order[design.group_start[g]:design.group_start[g + 1]]
+        rows.append({"placement": int(design.group_placement[g]), "hole": int(design.group_hole[g]),
+                     "samples": int(idx.size),
+                     "ldia_mm": float(2 * np.max(np.linalg.norm(p[idx] - centroids[g], axis=1)))})
+    return rows
+
+
+def _reason(k: int, rotation: np.ndarray, J: np.ndarray, free: np.ndarray, strength: float, tolerance: float) -> str:
+    """Why tool component k is not identified: the spread of the last frame's k axis over the
+    session says it in physical terms (a direction that never changes hides the offset along it)."""
+    axis = COMPONENTS[k][-1]
+    direction = rotation[:, :, k]
+    mean = direction.mean(axis=0)
+    mean /= max(float(np.linalg.norm(mean)), 1e-300)
+    spread_deg = float(np.rad2deg(np.arccos(np.clip(direction @ mean, -1.0, 1.0)).max()))
+    if strength <= 1e-9:
+        return (f"moves every probe position by the same vector: the last frame's {axis} axis keeps one direction in "
+                f"every pose (parallel joint axes), so neither a hole nor a distance can see the offset along it; "
+                f"it keeps the calibration's value")
+    names = []
+    if free.size:
+        coef, *_ = np.linalg.lstsq(J[:, free], J[:, k], rcond=None)
+        names = [COMPONENTS[i] for i, c in zip(free, coef, strict=True) if abs(c) > 0.05]
+    dep = f"; nearly a combination of {', '.join(names)}" if names else ""
+    return (f"too weak in this session: the last frame's {axis} axis turns by at most {spread_deg:.2g} deg over the "
+            f"session, so the offset along it moves the points of a hole almost together (strength {strength:.1e}, "
+            f"below the tolerance {tolerance:g}){dep}; it keeps the calibration's value. Tilt the last joints more "
+            "to identify it")
+
+
+def qualify(arm: ArmModel, errors: np.ndarray, readings: np.ndarray, hole: np.ndarray, placement: np.ndarray,
+            board_positions_mm: np.ndarray, tolerance: float, source: str = "", max_iter: int = 20) -> ProbeFit:
+    """Fit the tool offset of `arm` (its tool_mm is the start and the value kept for what the data
+    cannot see) with the calibrated `errors` (J, 5) to the samples of one or more holes."""
+    import scipy.linalg
+
+    design = make_design(hole, placement, board_positions_mm)
+    origin, rotation = frames(arm, errors, readings)
+    t0 = np.asarray(arm.tool_mm, dtype=np.float64).copy()
+    r0, J0, p0, c0 = _residuals(origin, rotation, design, t0)
+    _, R, piv = scipy.linalg.qr(J0, mode="economic", pivoting=True)
+    diag = np.abs(np.diag(R))
+    ref = diag[0] if diag.size and diag[0] > 0 else 0.0
+    rel = diag / ref if ref > 0 else np.zeros_like(diag)
+    rank = int(np.sum(rel > tolerance))
+    strength = {COMPONENTS[piv[i]]: float(rel[i]) for i in range(3)}
+    free = np.sort(piv[:rank])
+    n_rep = 3 * design.order.size             # the repeatability rows: what articulation in one hole shows
+    if rank == 0 or np.linalg.norm(J0[:n_rep]) <= 1e-9 * max(float(np.linalg.norm(J0)), 1e-300):
+        raise CalibrationError("the probe cannot be identified from this session: no tip component changes how the "
+                               "samples of a hole scatter (were all samples of each hole taken in one pose?)",
+                               path=source, field="/readings",
+                               fix="probe each hole from many articulations, turning the last joints")
+    t = t0.copy()
+    it = 0
+    while it < max_iter:
+        it += 1
+        r, J, _, _ = _residuals(origin, rotation, design, t)
+        step, *_ = np.linalg.lstsq(J[:, free], -r, rcond=None)
+        t[free] += step
+        if np.max(np.abs(step)) < 1e-12 * max(1.0, float(np.max(np.abs(t)))):
+            break
+    r, J, p, c = _residuals(origin, rotation, design, t)
+    F = float(r @ r)
+    dof = int(3 * design.order.size - 3 * design.n_groups + design.n_pairs - free.size)
+    s2 = F / dof if dof > 0 else float("nan")
+    cov = s2 * np.linalg.inv(J[:, free].T @ J[:, free])
+    sigma = np.sqrt(np.diag(cov))
+    fixed = tuple(COMPONENTS[k] for k in range(3) if k not in free)
+    reasons = {COMPONENTS[k]: _reason(k, rotation, J0, free, strength[COMPONENTS[k]], tolerance)
+               for k in range(3) if k not in free}
+    return ProbeFit(tool_mm=t, uncertainty_mm={COMPONENTS[k]: float(s) for k, s in zip(free, sigma, strict=True)},
+                    identified=tuple(COMPONENTS[k] for k in free), fixed=fixed, reasons=reasons, strength=strength,
+                    ldia_before_mm=ldia_table(p0, c0, design), ldia_after_mm=ldia_table(p, c, design),
+                    objective_before=float(r0 @ r0), objective_after=F, iterations=it, dof=dof)
+
+
+def pooled(sessions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Several sessions as one set of samples: each file's placements stay separate placements and
+    each keeps its own board (its holes numbered after the previous files'), so that distances are
+    only ever taken between holes of one placement of one file. (readings, hole, placement, board)."""
+    readings, holes, places, boards = [], [], [], []
+    hole_offset = place_offset = 0
+    for s in sessions:
+        readings.append(s.readings)
+        holes.append(s.hole + hole_offset)
+        places.append(s.placement + place_offset)
+        boards.append(s.board_positions_mm)
+        hole_offset += s.board_positions_mm.shape[0]
+        place_offset += int(s.placement.max()) + 1
+    return (np.concatenate(readings), np.concatenate(holes), np.concatenate(places),
+            np.concatenate(boards, axis=0))
+
+
+def qualify_sessions(arm: ArmModel, errors: np.ndarray, sessions, tolerance: float) -> ProbeFit:
+    readings, hole, placement, board = pooled(sessions)
+    return qualify(arm, errors, readings, hole, placement, board, tolerance,
+                   source=", ".join(s.source for s in sessions))
+
+
+def probe_document(fit: ProbeFit, previous_tool_mm, calibration_path: str, calibration_sha256: str, sessions) -> dict:
+    """The `probe` mapping of the new calibration (plain types)."""
+    hole_base = np.cumsum([0] + [s.board_positions_mm.shape[0] for s in sessions])
+    place_base = np.cumsum([0] + [int(s.placement.max()) + 1 for s in sessions])
+
+    def where(row):
+        f = int(np.searchsorted(place_base, row["placement"], side="right") - 1)
+        return {"session": sessions[f].source, "placement": row["placement"] - int(place_base[f]),
+                "hole": row["hole"] - int(hole_base[f]), "samples": row["samples"]}
+
+    from pathlib import Path
+    return {
+        "tool_mm": [float(v) for v in fit.tool_mm],
+        "previous_tool_mm": [float(v) for v in previous_tool_mm],
+        "tool_uncertainty_mm": dict(fit.uncertainty_mm),
+        "identified": list(fit.identified),
+        "fixed": list(fit.fixed),
+        "fixed_reasons": dict(fit.reasons),
+        "strength": dict(fit.strength),
+        "ldia": [{**where(b), "before_mm": b["ldia_mm"], "after_mm": a["ldia_mm"]}
+                 for b, a in zip(fit.ldia_before_mm, fit.ldia_after_mm, strict=True)],
+        "objective_before": fit.objective_before,
+        "objective_after": fit.objective_after,
+        "degrees_of_freedom": fit.dof,
+        "calibration": {"path": str(Path(calibration_path).resolve()), "sha256": calibration_sha256},
+        "sessions": [{"path": str(Path(s.source).resolve()), "sha256": s.sha256, "samples": s.n_samples}
+                     for s in sessions],
+    }
