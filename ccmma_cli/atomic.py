@@ -174,17 +174,25 @@ def write_failure(exc: OSError, path: Path) -> OutputError:
 
 @contextlib.contextmanager
 def sigint_deferred() -> Iterator[None]:
-    """Hold Ctrl-C back for the few microseconds of a multi-file commit: a pending SIGINT is
-    delivered when the block ends, so it can stop the program before or after the commit but never
-    in the middle of it."""
-    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+    """Hold Ctrl-C back for the few microseconds of a multi-file commit: a SIGINT that arrives in
+    the block is delivered when it ends, so it can stop the program before or after the commit but
+    never in the middle of it. The Python handler is swapped for one that only records the signal
+    (a signal mask would not do: the kernel may hand the signal to one of numba's or OpenBLAS's
+    worker threads, whose masks are their own, and Python then raises in the main thread anyway)."""
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    pending = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(frame))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        signal.signal(signal.SIGINT, previous)
+    if pending:
+        if callable(previous):                    # Python's default raises KeyboardInterrupt here
+            previous(signal.SIGINT, pending[0])
+        elif previous == signal.SIG_DFL:
+            os.kill(os.getpid(), signal.SIGINT)   # the operating system's default: end the process
 
 
 @contextlib.contextmanager
