@@ -515,6 +515,8 @@ def import_csv(
     pitch_mm: Annotated[float, typer.Option(min=1e-6, help="Nominal hole pitch of the board, mm.")] = 100.0,
     holes: Annotated[int | None, typer.Option(min=2, help="Holes on the board (default: max hole + 1, "
                                                           "at least 2).")] = None,
+    board_cte: Annotated[float | None, typer.Option(help="The board's expansion coefficient, 1/K (needed with a "
+                                                         "board_temperature_C column; steel 11.5e-6).")] = None,
     force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
     quiet: QUIET = False,
 ):
@@ -530,7 +532,7 @@ def import_csv(
         inputs = [log, model.source]
         guard([(output, SESSION_KIND)], inputs, force)
         s = read_csv_log(log, model, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
-                         decimal=decimal, pitch_mm=pitch_mm, n_holes=holes)
+                         decimal=decimal, pitch_mm=pitch_mm, n_holes=holes, board_cte_per_K=board_cte)
         write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs)
         _note(f"wrote {output}: {s.n_samples} samples, {len(np.unique(s.placement))} placement(s), "
                   f"{s.n_holes} holes at {s.pitch_mm:g} mm, arm {model.name}, angles in {angle_unit}")

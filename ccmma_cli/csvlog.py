@@ -30,10 +30,12 @@ from ccmma_cli.session import (
     MAX_PITCH_MM,
     Session,
     check_samples_per_hole,
+    check_temperatures,
 )
 
 INDEX_COLUMNS = ("hole", "placement")
-OPTIONAL_COLUMNS = ("placement", "time")
+OPTIONAL_COLUMNS = ("placement", "time", "temperature_C", "board_temperature_C")
+JOINT_TEMPERATURE_PREFIX = "t_"       # t_<joint name>: that joint's temperature, °C
 DECIMALS = (".", ",")
 _BAD_DELIMITERS = set('0123456789+-eE"\r\n')
 _INT_RE = re.compile(r"\+?[0-9]+")
@@ -53,6 +55,7 @@ class CsvLog:
     columns: tuple[str, ...]        # the header as read
     lines: np.ndarray               # (N,) int64: the line number of each data row (1-based)
     source: str
+    temperatures: dict | None = None   # temperature column name -> (N,) °C, those present
 
     @property
     def n_samples(self) -> int:
@@ -152,7 +155,7 @@ def parse_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad
     if header and all(_number(c, decimal) is not None for c in header):
         raise SessionError(f"line {header_line}: expected a header naming the columns ({expected}), found "
                            "numbers", path=source, fix="Add a header line naming the columns")
-    known = set(arm.joint_names) | {"hole", *OPTIONAL_COLUMNS}
+    known = set(arm.joint_names) | {"hole", *OPTIONAL_COLUMNS} | {JOINT_TEMPERATURE_PREFIX + j for j in arm.joint_names}
     seen: dict[str, int] = {}
     for k, name in enumerate(header):
         if name in seen:
@@ -239,10 +242,55 @@ def parse_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad
     def column(name, dtype):
         return None if name not in seen else np.ascontiguousarray(values[:, seen[name]].astype(dtype))
 
+    temperatures = {name: column(name, np.float64) for name in header
+                    if name in ("temperature_C", "board_temperature_C") or name.startswith(JOINT_TEMPERATURE_PREFIX)}
     return CsvLog(readings=readings, units=units, hole=column("hole", np.int64),
                   placement=column("placement", np.int64), time_s=column("time", np.float64),
                   columns=tuple(header), lines=np.array([line for line, _ in data], dtype=np.int64),
-                  source=source)
+                  source=source, temperatures=temperatures or None)
+
+
+def _log_temperatures(log: CsvLog, arm: ArmModel, placement: np.ndarray, board_cte_per_K: float | None) -> dict:
+    """The temperature columns as Session fields: arm_temperature_C from `temperature_C` (one sensor)
+    or from one `t_<joint>` column per joint; board_temperature_C per placement from
+    `board_temperature_C` (one value per placement), which needs the board's coefficient."""
+    t = log.temperatures or {}
+    out: dict = {}
+    for name, values in t.items():
+        check_temperatures(values, log.source, name)
+    joint_cols = [JOINT_TEMPERATURE_PREFIX + j for j in arm.joint_names]
+    given = [c for c in joint_cols if c in t]
+    if given and "temperature_C" in t:
+        raise SessionError("both 'temperature_C' (one sensor) and per-joint 't_<joint>' columns are given",
+                           path=log.source, field=given[0], fix="Keep one of the two")
+    if given and len(given) != len(joint_cols):
+        missing = [c for c in joint_cols if c not in t]
+        raise SessionError(f"per-joint temperatures need one column per joint; missing {', '.join(missing)}",
+                           path=log.source, field=missing[0],
+                           fix="Add the missing columns, or give one 'temperature_C' column")
+    if given:
+        out["arm_temperature_C"] = np.ascontiguousarray(np.stack([t[c] for c in joint_cols], axis=1))
+    elif "temperature_C" in t:
+        out["arm_temperature_C"] = t["temperature_C"]
+    if "board_temperature_C" in t:
+        if board_cte_per_K is None:
+            raise SessionError("a board temperature column is given but not the board's expansion coefficient",
+                               path=log.source, field="board_temperature_C",
+                               fix="Pass --board-cte with the board's coefficient in 1/K (steel 11.5e-6)")
+        bt = t["board_temperature_C"]
+        board = np.full(int(placement.max()) + 1, 20.0)
+        for p in np.unique(placement):
+            values = bt[placement == p]
+            if np.ptp(values) > 0:
+                raise SessionError(f"placement {int(p)}: the board temperature changes within the placement "
+                                   f"({values.min():g} to {values.max():g} °C); one value per placement is expected",
+                                   path=log.source, field="board_temperature_C",
+                                   fix="Give each placement's board temperature (its mean) in every row of it")
+            board[int(p)] = values[0]
+        out["board_temperature_C"] = board
+    if board_cte_per_K is not None:
+        out["board_cte_per_K"] = float(board_cte_per_K)
+    return out
 
 
 def _row_of(log: CsvLog, index: int) -> str:
@@ -251,7 +299,7 @@ def _row_of(log: CsvLog, index: int) -> str:
 
 def read_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad", delimiter: str = ",",
                  decimal: str = ".", pitch_mm: float = 100.0, n_holes: int | None = None,
-                 require_hole: bool = True) -> Session:
+                 require_hole: bool = True, board_cte_per_K: float | None = None) -> Session:
     """A CSV log as a Session (canonical mm / rad; `units` records the log's angle unit).
 
     The board is nominal: `n_holes` holes at `pitch_mm` (default n_holes: max hole + 1, at least
@@ -293,7 +341,7 @@ def read_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad"
                    pitch_mm=float(pitch_mm), n_holes=int(n_holes), board_positions_mm=board, units=log.units,
                    created=datetime.now(UTC).isoformat(timespec="seconds"), time_s=log.time_s,
                    board_positions_certified=False, meta={"notes": f"imported from {Path(source).name}"},
-                   has_truth=False, source=source)
+                   has_truth=False, source=source, **_log_temperatures(log, arm, placement, board_cte_per_K))
 
 
 def write_csv_log(path: str | os.PathLike, session: Session, arm: ArmModel, angle_unit: str = "deg",
@@ -314,6 +362,14 @@ def write_csv_log(path: str | os.PathLike, session: Session, arm: ArmModel, angl
     if angle_unit == "deg":
         readings[:, arm.revolute] = np.rad2deg(readings[:, arm.revolute])
     names = ["hole", "placement"] + (["time"] if session.time_s is not None else []) + list(arm.joint_names)
+    temps = {}
+    if session.arm_temperature_C is not None:
+        t = np.asarray(session.arm_temperature_C)
+        temps = ({"temperature_C": t} if t.ndim == 1 else
+                 {JOINT_TEMPERATURE_PREFIX + j: t[:, k] for k, j in enumerate(arm.joint_names)})
+    if session.board_temperature_C is not None:
+        temps["board_temperature_C"] = np.asarray(session.board_temperature_C)[session.placement]
+    names += list(temps)
     with atomic_output(path, kind, force) as tmp:
         with open(tmp, "w", encoding="utf-8", newline="") as fh:
             w = csv.writer(fh, delimiter=delimiter, lineterminator="\n")
@@ -323,6 +379,7 @@ def write_csv_log(path: str | os.PathLike, session: Session, arm: ArmModel, angl
                 if session.time_s is not None:
                     row.append(repr(float(session.time_s[i])))
                 row += [repr(float(v)) for v in readings[i]]
+                row += [repr(float(v[i])) for v in temps.values()]
                 w.writerow(row)
     return Path(path)
 

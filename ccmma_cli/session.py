@@ -540,6 +540,18 @@ TEMPERATURE_RANGE_C = (0.0, 50.0)      # a shop floor, not a furnace: outside it
 MAX_CTE_PER_K = 1e-3
 
 
+def check_temperatures(values: np.ndarray, path: str, field_name: str) -> None:
+    """Finite, and within TEMPERATURE_RANGE_C (°C): a NaN or a Kelvin value is refused by name."""
+    _check_finite(values.reshape(values.shape[0], -1), path, field_name, "row",
+                  fix="Repair or drop the temperatures (they are optional)")
+    lo, hi = TEMPERATURE_RANGE_C
+    if np.any((values < lo) | (values > hi)):
+        bad = values[(values < lo) | (values > hi)]
+        raise SessionError(f"expected temperatures in °C between {lo:g} and {hi:g}, found {bad.flat[0]:g} "
+                           f"({bad.size} value(s) outside)", path=path, field=field_name,
+                           fix="Temperatures are in degrees Celsius; check the sensor and its unit")
+
+
 def _read_temperatures(f: h5py.File, board: h5py.Group, path: str, n: int, n_joints: int, n_placements: int) -> dict:
     """The optional thermal fields: /board attr cte_per_K, /temperature/board_C (P,) and
     /temperature/arm_C (N,) or (N, J), in °C, each checked for shape, finiteness and range."""
@@ -575,14 +587,7 @@ def _read_temperatures(f: h5py.File, board: h5py.Group, path: str, n: int, n_joi
             raise SessionError(f"expected shape {expected}, found {ds.shape}", path=path, field=field_name,
                                fix="One temperature per placement (board) or per sample (arm), in °C")
         values = np.ascontiguousarray(ds[()], dtype=np.float64)
-        _check_finite(values.reshape(values.shape[0], -1), path, field_name, "row",
-                      fix="Repair or drop the temperatures (they are optional)")
-        lo, hi = TEMPERATURE_RANGE_C
-        if np.any((values < lo) | (values > hi)):
-            bad = values[(values < lo) | (values > hi)]
-            raise SessionError(f"expected temperatures in °C between {lo:g} and {hi:g}, found {bad.flat[0]:g} "
-                               f"({bad.size} value(s) outside)", path=path, field=field_name,
-                               fix="Temperatures are in degrees Celsius; check the sensor and its unit")
+        check_temperatures(values, path, field_name)
         out["board_temperature_C" if name == "board_C" else "arm_temperature_C"] = values
     if "board_temperature_C" in out and "board_cte_per_K" not in out:
         raise SessionError("a board temperature is given but not the board's expansion coefficient", path=path,
