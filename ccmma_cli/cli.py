@@ -93,6 +93,20 @@ def _triple(text: str, option: str) -> np.ndarray:
     return values
 
 
+def _drift(text: str | None) -> tuple[float, float] | None:
+    """'T' or 'T0:T1' (°C) -> (T0, T1), within the range a session may record."""
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(":")]
+    except ValueError:
+        values = []
+    if len(values) not in (1, 2) or not all(0.0 <= v <= 50.0 for v in values):
+        raise typer.BadParameter(f"expected T or T0:T1 in °C between 0 and 50, found {text!r}",
+                                 param_hint="--arm-temperature-C")
+    return (values[0], values[-1])
+
+
 def _json_safe(obj):
     """NaN / inf (an undefined statistic, e.g. no hole pairs) as null: strict JSON has no NaN."""
     if isinstance(obj, dict):
@@ -136,6 +150,12 @@ def simulate(
     angle_unit: Annotated[str, typer.Option(help="Unit of revolute columns in the file: rad or deg.")] = "rad",
     tool_mm: Annotated[str | None, typer.Option(help="The true probe tip X,Y,Z in the last frame, mm, in place of "
                                                      "the arm config's (recorded under /truth).")] = None,
+    board_temperature_c: Annotated[float | None, typer.Option("--board-temperature-C", help="The board's "
+                                                              "temperature, °C (every placement).")] = None,
+    board_cte: Annotated[float, typer.Option(help="The board's expansion coefficient, 1/K.")] = 11.5e-6,
+    arm_temperature_c: Annotated[str | None, typer.Option("--arm-temperature-C", help="The arm's temperature, °C: "
+                                                          "T, or T0:T1 for a drift over the session (the arm's "
+                                                          "coefficients come from its config).")] = None,
     force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
     quiet: QUIET = False,
 ):
@@ -157,9 +177,16 @@ def simulate(
         noise = NoiseModel(revolute_rad=revolute_noise_rad, prismatic_mm=prismatic_noise_mm,
                            seating_mm=seating_noise_mm, outlier_fraction=outliers)
         true_arm = model if tool_mm is None else dataclasses.replace(model, tool_mm=_triple(tool_mm, "--tool-mm"))
-        session, truth = simulate_session(true_arm, table, places, n_holes=holes, pitch_mm=pitch_mm,
-                                          poses_per_hole=poses_per_hole, noise=noise, seed=seed,
-                                          angle_unit=angle_unit)
+        if board_temperature_c is None and arm_temperature_c is None:
+            session, truth = simulate_session(true_arm, table, places, n_holes=holes, pitch_mm=pitch_mm,
+                                              poses_per_hole=poses_per_hole, noise=noise, seed=seed,
+                                              angle_unit=angle_unit)
+        else:
+            from ccmma_cli.thermal import simulate_warm
+            session, truth = simulate_warm(true_arm, table, places, board_C=board_temperature_c,
+                                           board_cte_per_K=board_cte, arm_C=_drift(arm_temperature_c),
+                                           n_holes=holes, pitch_mm=pitch_mm, poses_per_hole=poses_per_hole,
+                                           noise=noise, seed=seed, angle_unit=angle_unit)
         truth = dataclasses.replace(truth, attrs={**(truth.attrs or {}), "tool_mm": list(true_arm.tool_mm)})
         write_session(output, session, truth, force=force, angle_unit=angle_unit, inputs=inputs)
         _note(f"wrote {output}: {session.n_samples} samples, {len(places)} placement(s), "
