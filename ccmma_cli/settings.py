@@ -131,6 +131,12 @@ def optimizer_from_dict(doc, source: str = "<dict>") -> OptimizerConfig:
     for key in ("crossover_floor", "mutation_floor"):
         if not 0 <= getattr(gsaa, key) <= 1:
             raise ConfigError("expected a probability in [0, 1]", path=path, field=f"gsaa.{key}")
+    if gsaa.population_growth < 1:
+        raise ConfigError(f"expected population_growth >= 1, found {gsaa.population_growth}", path=path,
+                          field="gsaa.population_growth", fix="use 2 (IPOP's doubling) or 1 (no growth)")
+    if not 0 < gsaa.initial_step <= 1:
+        raise ConfigError(f"expected 0 < initial_step <= 1 (a fraction of the box), found {gsaa.initial_step}",
+                          path=path, field="gsaa.initial_step")
     polish = _section(PolishSettings, doc.get("polish"), path, "polish")
     rejection = _section(RejectionSettings, doc.get("rejection"), path, "rejection")
     if not 0 <= rejection.max_fraction < 0.5:

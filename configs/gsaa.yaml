@@ -8,24 +8,24 @@ bounds:                  # the search box: error in [-half width, +half width] f
   alpha_rad: 0.01
   beta_rad: 0.01
   theta_rad: 0.01
-gsaa:
-  population: 60
-  generations: 600        # upper limit; the stopping rule usually ends the run earlier
-  cooling: 0.95           # t_{k+1} = cooling * t_k
+gsaa:                    # derivative-free genetic simulated annealing; docs/DESIGN.md explains each key
+  population: 6           # first run's population: population + floor(population_log * ln n), n free parameters
+  population_log: 3.0
+  population_growth: 2.0  # each restart multiplies the population by this (IPOP)
+  restarts: 8             # at most this many restarts after the first run
+  generations: 5000       # upper limit over all runs; the stopping rule usually ends the search earlier
+  cooling: 0.95           # t_{k+1} = cooling * t_k, reset to initial_temperature at every restart
   initial_temperature: 0.5   # on the log-objective scale (a child 0.5 log-units worse: p = 1/e)
-  crossover_floor: 0.5    # Eq. 5 floors: see docs/DESIGN.md for why the paper's form stalls
-  mutation_floor: 0.25
-  blend_alpha: 0.3
-  mutation_scale: 0.6     # Gaussian step with the population's covariance, times this
-  mutation_floor_scale: 1.0e-6
-  tournament_size: 3      # mates are the best of 3 drawn at random
-  elite_gap: 0.5          # copy the best over the worst while the worst is > 0.5 log-units behind
-  reheat_rtol: 1.0e-3     # reheat when the best improved by less than this fraction ...
-  reheat_generations: 12  # ... over this many generations:
-  reheat_scale: 0.005     #   new population around the best, this spread in the unit box,
-  reheat_temperature: 0.01  #   and the temperature raised to at least this
-  stop_rtol: 1.0e-4       # stop when the best objective improved by less than this fraction
-  stop_generations: 30    # ... over this many generations
+  crossover_floor: 0.9    # Eq. 5 floors (on rank fitness): see docs/DESIGN.md for why the paper's form stalls
+  mutation_floor: 1.0
+  blend_alpha: 0.3        # crossover without mutation: blend toward the recombinant, extended by this
+  initial_step: 0.3       # mutation step sigma at the start of a run, in the unit box
+  stop_rtol: 1.0e-6       # a run ends when its best improved by less than this fraction over
+  stop_generations: 10    # ... this many generations + stop_per_dimension * n / population,
+  stop_per_dimension: 30.0
+  stop_spread: 1.0        # ... and the median child is within (1 + this) times the best,
+  stop_tolx: 1.0e-12      # ... or when the step is below this fraction of the box
+  confirm_rtol: 1.0e-3    # the search ends when a run ends within this fraction of the best earlier run
 polish:
   enabled: true           # Levenberg-Marquardt from the GSAA result (--no-polish turns it off)
   max_nfev: 200
