@@ -212,6 +212,7 @@ class Gsaa:
         self.runs: list[dict] = []
         self.done: str | None = None
         self.history = {"best": [], "mean": [], "temperature": [], "nfev": [], "sigma": [], "population": []}
+        self.F_scale = None
         x0u = None if x0 is None else np.clip(self._to_unit(np.asarray(x0, dtype=np.float64)), 0.0, 1.0)
         self._start_run(first_population(settings, self.n), x0u)
         self._record()
@@ -247,6 +248,9 @@ class Gsaa:
         if x0u is not None:  # seed one individual with the start point (the nominal arm)
             self.u[0] = x0u
         self.F = self._evaluate(self.u)
+        if self.F_scale is None:
+            finite = self.F[np.isfinite(self.F)]
+            self.F_scale = float(np.median(finite)) if finite.size else 1.0
         self.mu = max(1, P // 2)
         # the search distribution starts at the start point (the nominal arm) when there is
         # one, else at the recombinant of the first population
@@ -291,7 +295,9 @@ class Gsaa:
         previous = min((r["best"] for r in self.runs), default=np.inf)
         self.runs.append({"population": self.population, "generations": self.run_gen,
                           "evaluations": self.nfev - self.run_nfev0, "best": self.run_best_F, "reason": reason})
-        if np.isfinite(previous) and abs(self.run_best_F - previous) <= s.confirm_rtol * previous:
+        # agreement is relative; the 1e-12 of the first population's median objective only
+        # matters for an objective whose minimum is exactly 0 (never a calibration: noise)
+        if np.isfinite(previous) and abs(self.run_best_F - previous) <= s.confirm_rtol * previous + 1e-12 * self.F_scale:
             self.done = (f"converged: {len(self.runs)} runs, the last within {s.confirm_rtol:g} (relative) of the "
                          f"best earlier run")
         elif len(self.runs) > s.restarts:

@@ -11,3 +11,8 @@ $CCMMA simulate --arm ccmma-4dof --errors paper --seed 3 --poses-per-hole 50 --o
   --placement 650,-450,100,90 -o paper-outliers.h5 --force
 $CCMMA simulate --arm compact-4dof --errors random --seed 4 --poses-per-hole 40 --angle-unit deg \
   --placement 500,-400,0,90 --placement 550,-400,-100,90,20 -o compact-two-placements.h5 --force
+$CCMMA simulate --arm aacmm-6axis --errors random --seed 5 --poses-per-hole 20 \
+  --placement 700,-450,0,90 --placement 600,-400,-300,60,25 -o aacmm6-two-placements.h5 --force
+$CCMMA simulate --arm aacmm-7axis --errors random --seed 6 --poses-per-hole 15 \
+  --placement 700,-450,0,90 --placement 600,-400,-300,60,25 --placement -300,700,-100,0,-20 \
+  -o aacmm7-three-placements.h5 --force

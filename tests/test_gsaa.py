@@ -1,8 +1,10 @@
-"""GSAA (MODEL.md §7): pure operators, Metropolis statistics, the solver's determinism and stopping."""
+"""GSAA (MODEL.md §7): pure operators, Metropolis statistics, the adaptation's algebra, the
+solver's determinism, restarts and stopping."""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -13,15 +15,18 @@ from hypothesis.extra import numpy as hnp
 from ccmma_cli.gsaa import (
     Gsaa,
     GsaaSettings,
+    adaptation_constants,
     adaptive_probability,
-    blend_crossover,
-    correlated_mutation,
+    blend_toward,
+    covariance_update,
+    first_population,
     log_fitness,
     metropolis,
-    population_step,
+    rank_fitness,
+    recombination_weights,
     reflect_into_box,
-    reheat_population,
-    tournament,
+    sqrt_factor,
+    weighted_mean,
 )
 
 CENTRE = np.array([0.3, -0.5, 0.1, 0.7, -0.2])
@@ -32,9 +37,8 @@ def quadratic(x):
     return np.sum((x - CENTRE) ** 2, axis=1)
 
 
-def _solver(seed, **overrides):
-    return Gsaa(quadratic, LOWER, UPPER, dataclasses.replace(GsaaSettings(), **overrides),
-                np.random.default_rng(seed))
+def _solver(seed, func=quadratic, lower=LOWER, upper=UPPER, **overrides):
+    return Gsaa(func, lower, upper, dataclasses.replace(GsaaSettings(), **overrides), np.random.default_rng(seed))
 
 
 FINITE = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
@@ -50,18 +54,14 @@ def test_operators_are_pure_functions_of_the_generator(seed, f, floor):
     rng = np.random.default_rng(seed)
     P = f.size
     u = rng.random((P, 4))
-    mates = rng.random((P, 4))
-    sigma = rng.random(4) * 0.1
+    m = rng.random(4)
     F_parent = rng.random(P) + 0.1
     F_child = rng.random(P) + 0.1
-    inputs = [f, u, mates, sigma, F_parent, F_child]
+    inputs = [f, u, m, F_parent, F_child]
     saved = [a.copy() for a in inputs]
     calls = [
         lambda g: adaptive_probability(f, g, floor),
-        lambda g: tournament(f, g, P, 2),
-        lambda g: blend_crossover(u, mates, g, 0.3),
-        lambda g: correlated_mutation(u, g, np.diag(sigma)),
-        lambda g: reheat_population(u[0], P, g, 0.01),
+        lambda g: blend_toward(u, m, g, 0.3),
         lambda g: metropolis(F_parent, F_child, 0.5, g),
     ]
     for call in calls:
@@ -70,7 +70,8 @@ def test_operators_are_pure_functions_of_the_generator(seed, f, floor):
         np.testing.assert_array_equal(first, second)
     for a, b in zip(inputs, saved, strict=True):
         np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(reflect_into_box(u * 3 - 1), reflect_into_box(u * 3 - 1))
+    np.testing.assert_array_equal(rank_fitness(f), rank_fitness(f.copy()))
+    np.testing.assert_array_equal(weighted_mean(u, F_parent, 2), weighted_mean(u, F_parent, 2))
 
 
 def test_operators_consume_the_generator():
@@ -79,8 +80,8 @@ def test_operators_consume_the_generator():
     g = np.random.default_rng(0)
     assert not np.array_equal(adaptive_probability(f, g, 0.0), adaptive_probability(f, g, 0.0))
     u = np.random.default_rng(1).random((50, 3))
-    L = np.eye(3)
-    assert not np.array_equal(correlated_mutation(u, g, L), correlated_mutation(u, g, L))
+    m = np.full(3, 0.5)
+    assert not np.array_equal(blend_toward(u, m, g, 0.3), blend_toward(u, m, g, 0.3))
 
 
 @settings(max_examples=100, deadline=None)
@@ -155,21 +156,74 @@ def test_reflect_into_box_reflects_small_overshoots():
                                [0.1, 0.9, 0.5, 0.75, 0.75])
 
 
-def test_tournament_picks_the_fitter_entrant():
-    f = np.arange(10.0)
-    winners = tournament(f, np.random.default_rng(3), 2000, 10)
-    assert winners.mean() > 8.5                     # 10 entrants: the max of 10 draws wins
-    winners = tournament(f, np.random.default_rng(3), 2000, 1)
-    assert abs(winners.mean() - 4.5) < 0.3          # one entrant: uniform
+def test_rank_fitness_is_one_for_the_best_zero_for_the_worst():
+    F = np.array([5.0, 1e-9, 3.0, 1e9, 4.0])
+    f = rank_fitness(F)
+    np.testing.assert_allclose(f, [0.25, 1.0, 0.75, 0.0, 0.5])
+    # invariant to any increasing transformation of the objective
+    np.testing.assert_array_equal(rank_fitness(np.log(F)), f)
+    np.testing.assert_array_equal(rank_fitness(F ** 3 + 7.0), f)
 
 
-def test_blend_crossover_stays_in_the_extended_segment():
+def test_blend_toward_stays_in_the_extended_segment():
     rng = np.random.default_rng(0)
-    a, b = rng.random((500, 3)), rng.random((500, 3))
-    child = blend_crossover(a, b, np.random.default_rng(1), 0.3)
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    a, m = rng.random((500, 3)), rng.random(3)
+    child = blend_toward(a, m, np.random.default_rng(1), 0.3)
+    lo, hi = np.minimum(a, m), np.maximum(a, m)
     span = hi - lo
     assert np.all(child >= lo - 0.3 * span - 1e-12) and np.all(child <= hi + 0.3 * span + 1e-12)
+
+
+@pytest.mark.parametrize("lam, n", [(2, 1), (10, 8), (13, 21), (17, 25), (200, 25), (3, 40)])
+def test_adaptation_constants_keep_the_covariance_positive_definite(lam, n):
+    w, mu_eff, c_1, c_mu, c_c, c_s, d_s = adaptation_constants(lam, n)
+    pos = w > 0
+    assert pos.sum() == lam // 2 if lam > 2 else pos.sum() >= 1
+    np.testing.assert_allclose(w[pos].sum(), 1.0)
+    assert np.all(np.diff(w) <= 0)                       # best first, decreasing
+    assert 1.0 <= mu_eff <= pos.sum() + 1e-12
+    assert 0 < c_1 < 1 and 0 <= c_mu < 1 and 0 < c_c <= 1 and 0 < c_s < 1 and d_s >= 1
+    # the decay factor of C stays positive and the negative mass is bounded (Hansen's alpha_posdef)
+    assert 1.0 - c_1 - c_mu * w.sum() > 0
+    assert -w[~pos].sum() <= (1.0 - c_1 - c_mu) / (n * c_mu) + 1e-12 if c_mu > 0 else True
+
+
+def test_recombination_weights_are_log_rank():
+    w = recombination_weights(4)
+    raw = np.log(4.5) - np.log([1, 2, 3, 4])
+    np.testing.assert_allclose(w, raw / raw.sum())
+
+
+def test_covariance_update_learns_a_direction_and_the_active_part_removes_one():
+    C = np.eye(2)
+    d = np.array([1.0, 1.0]) / math.sqrt(2.0)
+    good = np.tile(3.0 * d, (4, 1))
+    C1 = covariance_update(C, good, np.full(4, 0.25), np.zeros(2), c_mu=0.3, c_1=0.0)
+    assert d @ C1 @ d > 1.5 and np.allclose(C1, C1.T)
+    # rank one along the path
+    C2 = covariance_update(C, np.zeros((1, 2)), np.zeros(1), 2.0 * d, c_mu=0.0, c_1=0.2)
+    np.testing.assert_allclose(C2, 0.8 * np.eye(2) + 0.2 * 4.0 * np.outer(d, d))
+    # a negative weight shrinks the variance along a bad step, not across it
+    e = np.array([1.0, -1.0]) / math.sqrt(2.0)
+    C3 = covariance_update(C, np.array([e]), np.array([-0.5]), np.zeros(2), c_mu=0.2, c_1=0.0, weight_sum=-0.5)
+    assert e @ C3 @ e < e @ C @ e * 1.2 and d @ C3 @ d > 1.0
+
+
+def test_sqrt_factor_reproduces_the_covariance():
+    rng = np.random.default_rng(2)
+    M = rng.standard_normal((5, 5))
+    C = M @ M.T + 0.1 * np.eye(5)
+    B, D = sqrt_factor(C, 1e-14)
+    np.testing.assert_allclose((B * D ** 2) @ B.T, C, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(B.T @ B, np.eye(5), atol=1e-12)
+
+
+def test_population_grows_with_the_dimension():
+    s = GsaaSettings()
+    sizes = [first_population(s, n) for n in (1, 4, 8, 21, 35)]
+    assert sizes == [s.population + math.floor(s.population_log * math.log(n)) for n in (1, 4, 8, 21, 35)]
+    assert sizes == sorted(sizes) and sizes[-1] > sizes[0]
+    assert first_population(dataclasses.replace(s, population=1, population_log=0.0), 3) == 4
 
 
 # ------------------------------------------------------------------------------ the solver
@@ -178,18 +232,82 @@ def test_blend_crossover_stays_in_the_extended_segment():
 def test_solver_reaches_the_minimum_of_a_quadratic():
     for seed in (0, 1):
         res = _solver(seed).solve()
-        assert res.fun < 1e-6, res.message
-        assert res.nit <= GsaaSettings().generations
-        np.testing.assert_allclose(res.x, CENTRE, atol=1e-3)
+        assert res.fun < 1e-9, res.message
+        assert "converged" in res.message and len(res.runs) >= 2
+        np.testing.assert_allclose(res.x, CENTRE, atol=1e-4)
         assert res.fun == pytest.approx(float(quadratic(res.x[None, :])[0]), rel=1e-9, abs=1e-300)
         assert np.all(res.x >= LOWER) and np.all(res.x <= UPPER)
 
 
+def _rotated_ellipsoid(n=6, cond=1e6):
+    rng = np.random.default_rng(5)
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    scale = cond ** (np.arange(n) / (n - 1) / 2.0)
+    c = rng.uniform(-0.5, 0.5, n)
+
+    def f(x):
+        return 1e-3 + np.sum(((x - c) @ Q * scale) ** 2, axis=1)
+    return f, Q, scale
+
+
+def test_covariance_adapts_to_a_tilted_narrow_valley():
+    """On a rotated ellipsoid (condition 1e6) the learned C lines up with the valley: its largest
+    eigenvector is the flattest direction of the objective, and the run reaches the minimum."""
+    f, Q, scale = _rotated_ellipsoid()
+    n = Q.shape[0]
+    s = _solver(0, f, -np.ones(n), np.ones(n), restarts=1)
+    res = s.solve(target=1.001e-3)
+    assert res.fun <= 1.001e-3, res.message
+    top = s.B[:, -1]
+    assert abs(top @ Q[:, 0]) > 0.9
+    assert s.D[-1] / s.D[0] > 30.0
+
+
+def test_step_size_grows_on_a_slope_and_shrinks_at_a_minimum():
+    def slope(x):
+        return 1000.0 + x[:, 0]
+    s = _solver(0, slope, -100 * np.ones(3), 100 * np.ones(3), initial_step=0.001, stop_generations=1000)
+    for _ in range(30):
+        next(s)
+    assert s.sigma > 3 * 0.001                 # cumulative step-size adaptation lengthens the step
+    q = _solver(0, initial_step=0.3, stop_generations=1000)
+    for _ in range(80):
+        next(q)
+    assert q.sigma < 0.01
+
+
+def _rastrigin(x):
+    return 1.0 + np.sum(x ** 2 - np.cos(2 * np.pi * x * 3), axis=1) + x.shape[1]
+
+
+def test_restarts_double_the_population_and_keep_the_best():
+    s = _solver(1, _rastrigin, -np.ones(4), np.ones(4), restarts=3)
+    res = s.solve()
+    assert len(res.runs) >= 2
+    P = [r["population"] for r in res.runs]
+    assert all(b == 2 * a for a, b in zip(P, P[1:], strict=False))
+    assert res.fun == min(r["best"] for r in res.runs)
+    assert sum(r["evaluations"] for r in res.runs) == res.nfev
+    assert np.all(np.diff(res.history["best"]) <= 0)
+    # every restart is hot again: the temperature jumps back to its initial value
+    t = res.history["temperature"]
+    assert np.sum(np.diff(t) > 0) == len(res.runs) - 1 and np.max(t) == GsaaSettings().initial_temperature
+
+
+def test_stopping_is_scale_free():
+    """Multiplying the objective by 1e-12 or 1e12 changes neither the path nor the stop: ranks,
+    log-scale Metropolis and relative tolerances."""
+    runs = [_solver(4, lambda x, k=k: k * quadratic(x)).solve() for k in (1.0, 1e-12, 1e12)]
+    for r in runs[1:]:
+        assert r.nit == runs[0].nit and r.nfev == runs[0].nfev
+        np.testing.assert_array_equal(r.x, runs[0].x)
+
+
 def test_same_seed_same_history_different_seed_different():
-    a = _solver(7, generations=60, stop_generations=1000).solve()
-    b = _solver(7, generations=60, stop_generations=1000).solve()
-    c = _solver(8, generations=60, stop_generations=1000).solve()
-    assert set(a.history) == {"best", "mean", "temperature", "nfev"}
+    a = _solver(7, generations=60).solve()
+    b = _solver(7, generations=60).solve()
+    c = _solver(8, generations=60).solve()
+    assert set(a.history) == {"best", "mean", "temperature", "nfev", "sigma", "population"}
     for key in a.history:
         assert np.array_equal(a.history[key], b.history[key]), key
     np.testing.assert_array_equal(a.x, b.x)
@@ -199,23 +317,24 @@ def test_same_seed_same_history_different_seed_different():
 
 
 def test_elitism_best_never_increases_and_is_the_minimum_seen():
-    s = _solver(3, generations=150, stop_generations=1000, initial_temperature=5.0)
+    s = _solver(3, generations=150, initial_temperature=5.0)
     means = []
     for _ in range(150):
+        if s.done:
+            break
         next(s)
         means.append(float(np.mean(s.F)))
         assert s.best_F == pytest.approx(float(quadratic(s.best_x[None, :])[0]), rel=1e-12, abs=1e-300)
-        assert s.best_F <= float(s.F.min())
+        assert s.best_F <= s.run_best_F <= float(s.F.min())
     best = np.asarray(s.history["best"])
-    assert best.size == 151
     assert np.all(np.diff(best) <= 0.0)
     assert best[-1] < best[0]
-    np.testing.assert_array_equal(s.history["mean"][1:], means)
 
 
 def test_temperature_cools_geometrically():
-    s = _solver(0, generations=20, stop_generations=1000, cooling=0.8, initial_temperature=2.0)
+    s = _solver(0, generations=20, cooling=0.8, initial_temperature=2.0)
     s.solve()
+    assert s.runs == []
     np.testing.assert_allclose(s.history["temperature"], 2.0 * 0.8 ** np.arange(21))
 
 
@@ -243,18 +362,28 @@ def test_target_objective_stops():
 
 
 def test_generation_limit_and_nfev():
-    res = _solver(0, generations=10, stop_generations=1000).solve()
+    res = _solver(0, generations=10).solve()
     assert res.nit == 10
     assert "generation limit" in res.message
-    assert res.history["nfev"][0] == GsaaSettings().population
+    assert res.history["nfev"][0] == first_population(GsaaSettings(), 5)
     assert res.nfev == res.history["nfev"][-1]
-    assert np.all(np.diff(res.history["nfev"]) >= 0)
+    assert np.all(np.diff(res.history["nfev"]) > 0)
 
 
-def test_x0_seeds_one_individual():
+def test_non_finite_objectives_lose():
+    def f(x):
+        F = quadratic(x)
+        F[x[:, 0] > 0.8] = np.nan
+        return F
+    res = _solver(0, f).solve()
+    assert np.isfinite(res.fun) and res.fun < 1e-9
+
+
+def test_x0_seeds_one_individual_and_the_mean():
     s = Gsaa(quadratic, LOWER, UPPER, GsaaSettings(), np.random.default_rng(0), x0=CENTRE)
     assert s.best_F == pytest.approx(0.0, abs=1e-28)
     np.testing.assert_allclose(s.best_x, CENTRE, atol=1e-15)
+    np.testing.assert_allclose(s.m, (CENTRE + 1.0) / 2.0, atol=1e-15)
 
 
 def test_bad_bounds_are_refused():
@@ -262,25 +391,3 @@ def test_bad_bounds_are_refused():
         Gsaa(quadratic, np.ones(5), -np.ones(5), GsaaSettings(), np.random.default_rng(0))
     with pytest.raises(ValueError):
         Gsaa(quadratic, -np.ones(5), np.ones(4), GsaaSettings(), np.random.default_rng(0))
-
-
-def test_population_step_follows_the_population_shape():
-    """The mutation covariance is scale^2 cov(u) + floor^2 I: a population stretched along a
-    tilted line gives steps stretched along that line."""
-    rng = np.random.default_rng(3)
-    t = rng.standard_normal(400)
-    u = np.stack([0.5 + 0.1 * t, 0.5 + 0.1 * t + 0.001 * rng.standard_normal(400)], axis=1)
-    L = population_step(u, 0.5, 1e-6)
-    np.testing.assert_allclose(L @ L.T, 0.25 * np.cov(u, rowvar=False) + 1e-12 * np.eye(2), rtol=1e-12)
-    steps = correlated_mutation(np.zeros((5000, 2)), rng, L)
-    assert abs(np.corrcoef(steps.T)[0, 1]) > 0.99
-    # a degenerate population (all equal) still gives a valid step from the floor
-    L0 = population_step(np.full((10, 2), 0.3), 0.5, 1e-3)
-    np.testing.assert_allclose(L0 @ L0.T, 1e-6 * np.eye(2), rtol=1e-9, atol=1e-15)
-
-
-def test_reheat_keeps_the_best_and_stays_in_the_box():
-    best = np.array([0.0, 1.0, 0.5])
-    u = reheat_population(best, 50, np.random.default_rng(0), 0.05)
-    assert u.shape == (50, 3) and np.array_equal(u[0], best)
-    assert np.all((u >= 0) & (u <= 1)) and u[1:].std(axis=0).min() > 0.01
