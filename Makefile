@@ -27,6 +27,7 @@ lint: install
 	$(BIN)/ruff check ccmma_cli tests benchmarks
 
 bench: install
+	$(BIN)/python -m pip install --quiet -e '.[dev,plot,bench]'
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python benchmarks/run.py $(if $(QUICK),--quick,)
 
 browser:  # Debian's headless Chromium, for the report's browser test (skipped without it)

@@ -11,13 +11,12 @@ is <= 1.01 F*. Two settings:
 Both search the identified set of the rank analysis at the nominal arm, inside the config's box,
 through Objective.evaluate (the same numba kernel for every solver). Solvers, per seed:
 
-- gsaa: ccmma's Gsaa with the config's settings, its stopping rule off and the generation limit
-  lifted, run until the target (or the evaluation budget); also recorded: the generation at which
-  the default stopping rule (or the 600-generation limit) would have ended the run;
+- gsaa: ccmma's Gsaa with the config's settings and its own stopping rule, stopped early at the
+  target (or the evaluation budget): it counts as reached only if it gets there before its rule stops it;
 - gsaa+polish: what `ccmma calibrate` runs: Gsaa with the default stopping rule, then
   ccmma_cli.polish.polish (LM); evaluations = GSAA's + LM's residual evaluations + 2 n_free per
   Jacobian;
-- de: scipy differential_evolution, vectorized, the same population (init = P uniform draws in
+- de: scipy differential_evolution, vectorized, P = 60 (init = P uniform draws in
   the box from the seed's generator, row 0 the nominal arm, as Gsaa does), polish off, tol 0,
   stopped by a callback at the target or by the same evaluation budget;
 - dual_annealing: scipy, one individual per call (numba on one thread for it: a parallel launch
@@ -43,7 +42,7 @@ from scipy.optimize import differential_evolution, dual_annealing, least_squares
 from benchmarks.common import TABLE2_SESSION, mmm, spread, table, target
 from ccmma_cli import identify
 from ccmma_cli.arm import PAPER_TABLE2, load_arm
-from ccmma_cli.gsaa import Gsaa
+from ccmma_cli.gsaa import Gsaa, first_population
 from ccmma_cli.objective import Objective
 from ccmma_cli.polish import polish
 from ccmma_cli.session import read_session, read_truth
@@ -51,6 +50,7 @@ from ccmma_cli.settings import load_optimizer
 from ccmma_cli.simulate import Placement, simulate_session
 
 FLOOR_FACTOR = 1.01
+DE_POPULATION = 60   # scipy DE's population (GSAA's own grows with the dimension: gsaa.first_population)
 THETA_OFFSETS = (0.0, 0.2, -0.3, 0.25)
 SOLVERS = ("gsaa", "gsaa+polish", "de", "dual_annealing", "least_squares")
 
@@ -123,30 +123,15 @@ class Counter:
         self.best = min(self.best, float(F.min()))
 
 
-def _default_rule_stop(best: np.ndarray, settings) -> int | None:
-    """The generation after which Gsaa's own stopping rule (or its generation limit) would have
-    ended a run with this history of best objectives; None if neither had by its end."""
-    k, rtol = settings.stop_generations, settings.stop_rtol
-    for i in range(k, min(len(best), settings.generations + 1)):
-        old = best[i - k]
-        if old - best[i] <= rtol * abs(old):
-            return i
-    return settings.generations if len(best) > settings.generations else None
-
-
 def run_gsaa(p: Problem, seed: int, budget: int) -> dict:
-    settings = dataclasses.replace(p.config.gsaa, generations=10 ** 9, stop_generations=10 ** 9)
+    """Gsaa with the config's settings and its own stopping rule, stopped early at the target."""
     t0 = time.perf_counter()
-    solver = Gsaa(p.population, -p.half, p.half, settings, np.random.default_rng(seed), x0=np.zeros(p.free.size))
+    solver = Gsaa(p.population, -p.half, p.half, p.config.gsaa, np.random.default_rng(seed), x0=np.zeros(p.free.size))
     res = solver.solve(target=p.target, callback=lambda s: s.nfev >= budget)
     wall = time.perf_counter() - t0
-    best = np.asarray(res.history["best"])
-    stop = _default_rule_stop(best, p.config.gsaa)
     return {"reached": bool(res.fun <= p.target), "evaluations": int(res.nfev), "wall_s": wall,
-            "generations": int(res.nit), "best_over_floor": res.fun / p.F_star,
-            "default_rule_stops_at_generation": stop,
-            "default_rule_best_over_floor": None if stop is None else float(best[stop]) / p.F_star,
-            "default_rule_stops_before_target": stop is not None and (stop < res.nit or res.fun > p.target)}
+            "generations": int(res.nit), "best_over_floor": res.fun / p.F_star, "runs": len(res.runs) + 1,
+            "message": res.message}
 
 
 def run_gsaa_polish(p: Problem, seed: int) -> dict:
@@ -166,7 +151,7 @@ def run_gsaa_polish(p: Problem, seed: int) -> dict:
 
 
 def run_de(p: Problem, seed: int, budget: int) -> dict:
-    P = p.config.gsaa.population
+    P = DE_POPULATION
     cnt = Counter(p)
 
     def func(x):                      # vectorized: x (n, S)
@@ -284,7 +269,7 @@ def run_setting(name: str, seeds: int, repeats: int, budget: int, da_maxfun: int
                      "evaluations_ratio_de_over_gsaa": d["evaluations"] / g["evaluations"],
                      "wall_ratio_de_over_gsaa": d["wall_s"] / g["wall_s"]})
     return {"setting": name, "config": str(p.config.source), "identified": list(p.identified),
-            "n_free": int(p.free.size), "population": int(p.config.gsaa.population),
+            "n_free": int(p.free.size), "population": first_population(p.config.gsaa, int(p.free.size)),
             "half_widths": [float(v) for v in p.half], "truth_over_half_width": p.truth_in_box,
             "F_star": p.F_star, "target": p.target, "F_nominal": p.F_nominal, "seeds": seeds,
             "wall_repeats": repeats, "evaluation_budget": budget, "dual_annealing_maxfun": da_maxfun,
@@ -332,9 +317,9 @@ def render(res: dict) -> str:
         rows = []
         for seed, (gr, dr, x) in enumerate(zip(g, s["runs"]["de"], w, strict=True)):
             rows.append([seed, gr["evaluations"], dr["evaluations"], gr["wall_s"] * 1e3, dr["wall_s"] * 1e3,
-                         x["fewer_evaluations"] and x["less_wall_time"], gr["default_rule_stops_at_generation"],
-                         gr["generations"], gr["default_rule_best_over_floor"]])
+                         x["fewer_evaluations"] and x["less_wall_time"], gr["generations"], gr["runs"],
+                         gr["best_over_floor"]])
         out.append(table(f"   GSAA vs DE per seed, {name} bounds",
-                         ["seed", "gsaa evals", "de evals", "gsaa ms", "de ms", "gsaa wins", "default stop gen",
-                          "gsaa gen to floor", "F/F* at default stop"], rows))
+                         ["seed", "gsaa evals", "de evals", "gsaa ms", "de ms", "gsaa wins", "gsaa generations",
+                          "gsaa runs", "gsaa F/F*"], rows))
     return "\n".join(out)

@@ -202,9 +202,9 @@ def run_de(inst: Instance, seed: int, budget: int, with_lm: bool) -> dict:
         return bool(intermediate_result.fun <= inst.target)
 
     kw = {"tol": 0.0, "atol": 0.0, "callback": callback} if not with_lm else {}
-    res = differential_evolution(lambda x: cnt(np.ascontiguousarray(x.T)), list(zip(-inst.half, inst.half, strict=True)),
-                                 init=init, vectorized=True, updating="deferred", polish=False,
-                                 maxiter=budget // P, rng=rng, **kw)
+    bounds = list(zip(-inst.half, inst.half, strict=True))
+    res = differential_evolution(lambda x: cnt(np.ascontiguousarray(x.T)), bounds, init=init, vectorized=True,
+                                 updating="deferred", polish=False, maxiter=budget // P, rng=rng, **kw)
     extra = {"generations": int(res.nit)}
     if with_lm:
         _lm(inst, np.asarray(res.x), cnt)

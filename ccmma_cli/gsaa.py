@@ -297,7 +297,8 @@ class Gsaa:
                           "evaluations": self.nfev - self.run_nfev0, "best": self.run_best_F, "reason": reason})
         # agreement is relative; the 1e-12 of the first population's median objective only
         # matters for an objective whose minimum is exactly 0 (never a calibration: noise)
-        if np.isfinite(previous) and abs(self.run_best_F - previous) <= s.confirm_rtol * previous + 1e-12 * self.F_scale:
+        tol = s.confirm_rtol * previous + 1e-12 * self.F_scale
+        if np.isfinite(previous) and abs(self.run_best_F - previous) <= tol:
             self.done = (f"converged: {len(self.runs)} runs, the last within {s.confirm_rtol:g} (relative) of the "
                          f"best earlier run")
         elif len(self.runs) > s.restarts:
