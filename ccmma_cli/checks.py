@@ -12,7 +12,8 @@ command says so with the likely cause, exits 1, and later commands refuse the fi
 The limits are statements about arms and sessions, not fitted to any data set:
 - `search_box`: the polish is unbounded; a solution more than 0.1 box widths outside the box the
   search was told to look in means the box, or the data, is wrong.
-- `length_fraction`: a machined link is not 0.5 % off its nominal length.
+- `length_fraction`: a machined link is not 0.5 % off its nominal length (a length shorter than
+  100 mm is compared with 100 mm: a 30 mm offset 0.18 mm off is an ordinary error, not a scale).
 - `position_improved`: a calibration that scatters the holes more than the nominal arm did is wrong.
 - `hole_pairs`: lengths need at least 3 independent hole distances (holes - 1 per placement).
 - `hole_scatter`: after the fit every hole scatters like the others: the per-hole mean square
@@ -34,7 +35,7 @@ from ccmma_cli.objective import Design, ErrorStats
 
 BOX_EXCESS_LIMIT = 0.1          # box widths outside the box
 LENGTH_FRACTION_LIMIT = 0.005   # of a nominal length
-MIN_NOMINAL_MM = 20.0           # shorter nominal lengths are not compared as fractions
+MIN_NOMINAL_MM = 100.0          # a length is compared with max(its nominal, this): a 30 mm offset may be 0.2 mm off
 MIN_INDEPENDENT_PAIRS = 3
 SCATTER_P = 1e-6
 SCATTER_ALLOWANCE = 2.0
@@ -88,11 +89,11 @@ def length_fraction(arm: ArmModel, x: np.ndarray, free: np.ndarray) -> Check:
     for k in free:
         j, f = divmod(int(k), 5)
         nominal = abs(arm.nominal[j, f])
-        if FIELDS[f] in ("l", "d") and nominal >= MIN_NOMINAL_MM:
-            worst = max(worst, abs(table[j, f]) / nominal)
+        if FIELDS[f] in ("l", "d"):
+            worst = max(worst, abs(table[j, f]) / max(nominal, MIN_NOMINAL_MM))
     return Check("length_fraction", worst, LENGTH_FRACTION_LIMIT, worst <= LENGTH_FRACTION_LIMIT,
-                 f"largest identified length error as a fraction of its nominal length (nominal >= "
-                 f"{MIN_NOMINAL_MM:g} mm)")
+                 f"largest identified l or d error as a fraction of its nominal length (or of {MIN_NOMINAL_MM:g} mm "
+                 "for a shorter one)")
 
 
 def position_improved(before: ErrorStats, after: ErrorStats) -> Check:
@@ -170,7 +171,7 @@ def likely_causes(checks, arm: ArmModel, x: np.ndarray, free: np.ndarray, lower:
                           "right --angle-unit")
     table = np.asarray(x).reshape(arm.n_joints, 5)
     lengths = [(arm.nominal[j, f], table[j, f]) for j, f in (divmod(int(k), 5) for k in free)
-               if FIELDS[f] == "l" and abs(arm.nominal[j, f]) >= MIN_NOMINAL_MM]
+               if FIELDS[f] == "l" and abs(arm.nominal[j, f]) >= MIN_NOMINAL_MM]      # the long links carry a scale
     if lengths:
         nom = np.array([a for a, _ in lengths])
         err = np.array([b for _, b in lengths])

@@ -118,28 +118,48 @@ def test_qualify_equals_a_plain_least_squares_on_the_true_arm():
 
 @pytest.fixture(scope="module")
 def six_axis(tmp_path_factory):
-    """A 6-axis arm calibrated with a straight 150 mm probe, then given a new probe."""
+    """The shipped 6-axis arm calibrated with its own probe (120, 0, 15) mm, then given a straight
+    182.5 mm stylus. The probe and held-out sessions are of the same true arm (its error table
+    written to a file), with their own poses and noise."""
     d = tmp_path_factory.mktemp("probe6")
-    doc = yaml.safe_load((ROOT / "configs" / "aacmm-6axis.yaml").read_text())
-    doc["tool_mm"] = [0.0, 0.0, 150.0]
-    (d / "arm6.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
-    arm = d / "arm6.yaml"
-    r = run("simulate", "--arm", arm, "--errors", "random", "--seed", 21, "--poses-per-hole", 15, "--placement",
-            "700,-450,0,90", "--placement", "600,-400,-300,60,25", "-o", d / "cal.h5", "-q")
+    r = run("simulate", "--arm", "aacmm-6axis", "--errors", "random", "--seed", 21, "--poses-per-hole", 15,
+            "--placement", "700,-450,0,90", "--placement", "600,-400,-300,60,25", "-o", d / "cal.h5", "-q")
     assert r.exit_code == 0, r.output
-    r = run("calibrate", d / "cal.h5", "--arm", arm, "-o", d / "C", "-q")
+    truth = read_truth(d / "cal.h5").errors
+    (d / "truth.yaml").write_text(yaml.safe_dump(
+        {"errors": [dict(zip(("l", "d", "alpha", "beta", "theta"), map(float, row), strict=True)) for row in truth]}))
+    r = run("calibrate", d / "cal.h5", "-o", d / "C", "-q")
     assert r.exit_code == 0, r.output
     new_tool = "0.4,-0.3,182.5"
-    r = run("simulate", "--arm", arm, "--errors", "random", "--seed", 21, "--tool-mm", new_tool, "--holes", 2,
-            "--poses-per-hole", 50, "--placement", "650,-350,-100,70", "-o", d / "p2.h5", "-q")
+    r = run("simulate", "--arm", "aacmm-6axis", "--errors", d / "truth.yaml", "--seed", 23, "--tool-mm", new_tool,
+            "--holes", 2, "--poses-per-hole", 50, "--placement", "650,-350,-100,70", "-o", d / "p2.h5", "-q")
     assert r.exit_code == 0, r.output
     one_hole(d / "p2.h5", d / "p.h5")
-    r = run("simulate", "--arm", arm, "--errors", "random", "--seed", 22, "--tool-mm", new_tool,
+    r = run("simulate", "--arm", "aacmm-6axis", "--errors", d / "truth.yaml", "--seed", 22, "--tool-mm", new_tool,
             "--poses-per-hole", 12, "--placement", "680,-420,-150,80,10", "-o", d / "held.h5", "-q")
     assert r.exit_code == 0, r.output
     r = run("probe", d / "C.yaml", d / "p.h5", "-o", d / "CP", "--json")
     assert r.exit_code == 0, r.output
-    return d, json.loads(r.stdout), load_arm(arm), np.array([0.4, -0.3, 182.5])
+    return d, json.loads(r.stdout), load_arm("aacmm-6axis"), np.array([0.4, -0.3, 182.5])
+
+
+def equivalent_tool(arm, cal_errors, true_errors, true_tool, readings) -> tuple[np.ndarray, float]:
+    """The truth in the calibration's own frame convention: the tip offset with which the calibrated
+    arm reproduces the true tips at these poses, up to the rigid motion a distance calibration cannot
+    see (scipy least squares over the offset and a rigid motion; noise-free true positions). The
+    simulation's own tool is in the true last frame, whose orientation no calibration can observe
+    (alpha6 and beta6 are combinations of theta6, d6, l6 and the tool)."""
+    from scipy.optimize import least_squares
+    from scipy.spatial.transform import Rotation
+
+    truth = positions(dataclasses.replace(arm, tool_mm=np.asarray(true_tool, float)), readings, true_errors)
+
+    def residuals(x):
+        p = positions(dataclasses.replace(arm, tool_mm=x[:3]), readings, cal_errors)
+        return (p @ Rotation.from_rotvec(x[3:6]).as_matrix().T + x[6:] - truth).ravel()
+
+    fit = least_squares(residuals, np.concatenate([true_tool, np.zeros(6)]), xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    return fit.x[:3], float(np.sqrt(np.mean(fit.fun ** 2)))
 
 
 def test_six_axis_probe_from_one_hole(six_axis):
@@ -148,9 +168,14 @@ def test_six_axis_probe_from_one_hole(six_axis):
     assert pr["identified"] == ["tool_x", "tool_y", "tool_z"]
     got = np.array(pr["tool_mm"])
     u = np.array([pr["tool_uncertainty_mm"][k] for k in ("tool_x", "tool_y", "tool_z")])
-    print(f"\n6-axis probe: {got} vs {true_tool}, diff {got - true_tool} mm, u {u} mm")
-    assert np.all(np.abs(got - true_tool) <= 3 * u) and np.all(np.abs(got - true_tool) <= 0.005)
     s = read_session(d / "p.h5")
+    cal_errors = np.array([[row[f] for f in ("l", "d", "alpha", "beta", "theta")] for row in doc["errors"]])
+    equivalent, rms = equivalent_tool(arm, cal_errors, read_truth(d / "p.h5").errors, true_tool, s.readings)
+    print(f"\n6-axis probe: {got} mm; simulated {true_tool} (in the true last frame, off by {got - true_tool}); "
+          f"in the calibration's frame {equivalent} (tips reproduced to {rms * 1e3:.2f} um RMS): off by "
+          f"{got - equivalent}, u {u} mm")
+    assert rms < 0.02          # the calibrated arm itself is right to the noise here (its own accuracy)
+    assert np.all(np.abs(got - equivalent) <= 3 * u) and np.all(np.abs(got - equivalent) <= 0.005)
     floor = ldia_of(arm, read_truth(d / "p.h5").errors, true_tool, s)
     after = [r["after_mm"] for r in pr["ldia"]]
     print(f"L_DIA after {after} mm, with the true arm and probe {floor} mm")
