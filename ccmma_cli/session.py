@@ -173,7 +173,7 @@ _FIX_CORRUPT = ("Check that the copy is complete (compare its size or SHA-256 wi
                 "or export the session again")
 
 
-def _open_h5(path: str) -> h5py.File:
+def _existing_file(path: str) -> Path:
     p = Path(path)
     if not p.exists():
         raise SessionError("the session file does not exist", path=path,
@@ -181,6 +181,11 @@ def _open_h5(path: str) -> h5py.File:
     if not p.is_file():
         raise SessionError("expected a session file, found a directory or a special file", path=path,
                            fix="Give the path of the .h5 session file itself")
+    return p
+
+
+def _open_h5(path: str) -> h5py.File:
+    p = _existing_file(path)
     try:
         return h5py.File(p, "r")
     except OSError as exc:
@@ -343,13 +348,7 @@ def read_session(path: str | os.PathLike) -> Session:
     file (a file renamed over the path meanwhile is not seen) and hashed again; a file that
     changed while it was read is refused. `Session.sha256` is that hash."""
     source = str(path)
-    p = Path(source)
-    if not p.exists():
-        raise SessionError("the session file does not exist", path=source,
-                           fix="Check the path; a session is an .h5 file written by ccmma")
-    if not p.is_file():
-        raise SessionError("expected a session file, found a directory or a special file", path=source,
-                           fix="Give the path of the .h5 session file itself")
+    p = _existing_file(source)
     try:
         fh = open(p, "rb")  # noqa: SIM115 - closed below, after the second hash
     except OSError as exc:
