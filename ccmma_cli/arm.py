@@ -24,7 +24,7 @@ JOINT_TYPES = ("prismatic", "revolute")
 ARM_FORMAT = "ccmma-arm"
 ARM_FORMAT_VERSION = 1
 
-_TOP_KEYS = {"format", "format_version", "name", "joints", "tool_mm", "description", "assumptions"}
+_TOP_KEYS = {"format", "format_version", "name", "joints", "tool_mm", "tip_diameter_mm", "description", "assumptions"}
 _JOINT_KEYS = {"type", "name", "l", "d", "alpha", "beta", "theta", "range", "range_deg"}
 
 
@@ -52,6 +52,7 @@ class ArmModel:
     description: str = ""
     assumptions: tuple[str, ...] = ()
     source: str = ""
+    tip_diameter_mm: float = 0.0   # ball tip diameter; 0 for a needle (sphere sessions, METROLOGY)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "nominal", _readonly(self.nominal))
@@ -98,6 +99,8 @@ class ArmModel:
             joints.append(entry)
         out = {"format": ARM_FORMAT, "format_version": ARM_FORMAT_VERSION, "name": self.name,
                "joints": joints, "tool_mm": [float(v) for v in self.tool_mm]}
+        if self.tip_diameter_mm:
+            out["tip_diameter_mm"] = float(self.tip_diameter_mm)
         if self.description:
             out["description"] = self.description
         if self.assumptions:
@@ -206,6 +209,10 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
         raise ConfigError(f"expected three numbers [x, y, z] in mm, found {tool!r}", path=path,
                           field="tool_mm")
     tool = [_number(v, path, "tool_mm") for v in tool]
+    tip = _number(doc.get("tip_diameter_mm", 0.0), path, "tip_diameter_mm")
+    if not 0.0 <= tip <= 100.0:
+        raise ConfigError(f"expected a ball tip diameter in mm from 0 (a needle) to 100, found {tip:g}", path=path,
+                          field="tip_diameter_mm", fix="give the probe's certified ball diameter in mm, or 0")
     desc = doc.get("description", "")
     if not isinstance(desc, str):
         raise ConfigError("expected a string", path=path, field="description")
@@ -214,7 +221,7 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
         raise ConfigError("expected a list of strings", path=path, field="assumptions")
     return ArmModel(name=name, joint_types=tuple(types), joint_names=tuple(names),
                     nominal=np.array(nominal), ranges=np.array(ranges), tool_mm=np.array(tool),
-                    description=desc, assumptions=tuple(assumptions), source=source)
+                    description=desc, assumptions=tuple(assumptions), source=source, tip_diameter_mm=tip)
 
 
 def config_dirs() -> list[Path]:

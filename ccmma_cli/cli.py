@@ -17,6 +17,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
+from rich.text import Text
 
 from ccmma_cli import __version__
 from ccmma_cli.errors import CcmmaError, ConfigError
@@ -122,6 +123,13 @@ def simulate(
     seating_noise_mm: Annotated[float, typer.Option(min=0, help="Needle seating noise per axis.")] = 0.015,
     outliers: Annotated[float, typer.Option(min=0, max=0.5, help="Fraction of slipped-needle samples.")] = 0.0,
     angle_unit: Annotated[str, typer.Option(help="Unit of revolute columns in the file: rad or deg.")] = "rad",
+    artefact: Annotated[str, typer.Option(help="board (holes) or sphere (probings of a reference sphere; "
+                                               "--seating-noise-mm is then the contact error along the normal).")] = "board",
+    sphere_diameter_mm: Annotated[float | None, typer.Option(help="Sphere sessions: certified diameter, mm.")] = None,
+    sphere_u95_mm: Annotated[float, typer.Option(min=0, help="Sphere sessions: the certificate's U95, mm.")] = 0.001,
+    sphere_center: Annotated[list[str] | None, typer.Option(
+        help="Sphere sessions: centre X,Y,Z in mm (base frame); repeat for several spheres or positions.")] = None,
+    points_per_sphere: Annotated[int, typer.Option(help="Sphere sessions: probings per sphere.")] = 25,
     force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
     quiet: QUIET = False,
 ):
@@ -137,8 +145,15 @@ def simulate(
         output = in_folder(output, "simulated.h5")
         inputs = [model.source, errors if Path(errors).is_file() else None]
         guard([(output, SESSION_KIND)], inputs, force)
+        if artefact not in ("board", "sphere"):
+            raise typer.BadParameter("expected board or sphere", param_hint="--artefact")
         rng = np.random.default_rng(seed)
         table = error_table(errors, model, rng, scale=error_scale)
+        if artefact == "sphere":
+            _simulate_sphere(output, model, table, errors, seed, angle_unit, sphere_diameter_mm, sphere_u95_mm,
+                             sphere_center, points_per_sphere, NoiseModel(revolute_noise_rad, prismatic_noise_mm,
+                                                                          seating_noise_mm), force, inputs)
+            return
         places = [Placement.parse(p) for p in (placement or ["700,-450,0,90"])]
         noise = NoiseModel(revolute_rad=revolute_noise_rad, prismatic_mm=prismatic_noise_mm,
                            seating_mm=seating_noise_mm, outlier_fraction=outliers)
@@ -148,6 +163,24 @@ def simulate(
         write_session(output, session, truth, force=force, angle_unit=angle_unit, inputs=inputs)
         _note(f"wrote {output}: {session.n_samples} samples, {len(places)} placement(s), "
                   f"{holes} holes, arm {model.name}, errors '{errors}'")
+
+
+def _simulate_sphere(output, model, table, errors, seed, angle_unit, diameter, u95, centers, k, noise, force,
+                     inputs) -> None:
+    from ccmma_cli.artefact import parse_center, simulate_sphere_session
+    from ccmma_cli.session import write_session
+    if diameter is None:
+        raise ConfigError("a sphere session needs the sphere's diameter", field="--sphere-diameter-mm",
+                          fix="give --sphere-diameter-mm D (ISO 10360-12 uses spheres of 10 to 50 mm)")
+    if not centers:
+        raise ConfigError("a sphere session needs the sphere's centre", field="--sphere-center",
+                          fix="give --sphere-center X,Y,Z (mm, base frame) once per sphere or position")
+    session, truth = simulate_sphere_session(model, table, [parse_center(c) for c in centers], diameter_mm=diameter,
+                                             points_per_sphere=k, u95_mm=u95, noise=noise, seed=seed,
+                                             angle_unit=angle_unit)
+    write_session(output, session, truth, force=force, angle_unit=angle_unit, inputs=inputs)
+    _note(f"wrote {output}: {session.n_samples} probings of {len(centers)} sphere(s) of {diameter:g} mm, "
+          f"arm {model.name} (tip {model.tip_diameter_mm:g} mm), errors '{errors}'")
 
 
 # ------------------------------------------------------------------------------------ inspect
@@ -179,6 +212,9 @@ def inspect(
             return
         out.print(f"[bold]{escape(str(session))}[/]  arm [bold]{escape(info['arm'])}[/]  created "
                   f"{escape(info.get('created') or '-')}", markup=True)
+        if info["artefact"] == "sphere":
+            _render_sphere_inspect(info)
+            return
         out.print(f"{info['n_samples']} samples, {info['n_joints']} joints, board {info['n_holes']} holes "
                   f"at {info['pitch_mm']:g} mm{' (certified positions)' if info['board_positions_certified'] else ''}; "
                   f"/truth {'present (simulated)' if info['has_truth'] else 'absent'}")
@@ -190,18 +226,36 @@ def inspect(
             t.add_row(str(p["placement"]), str(p["n_samples"]),
                       " ".join(f"{h['hole']}:{h['n_samples']}" for h in p["holes"]))
         out.print(t)
-        t = Table(title="joint readings covered")
-        for c in ("joint", "name", "unit in file", "min", "max"):
-            t.add_column(c, justify="right" if c in ("min", "max") else "left")
-        for r in info["joint_ranges"]:
-            if "min_deg" in r:
-                lo, hi = f"{r['min_deg']:.2f} deg", f"{r['max_deg']:.2f} deg"
-            else:
-                lo, hi = f"{r['min']:.3f} mm", f"{r['max']:.3f} mm"
-            t.add_row(str(r["column"]), r["name"], r["stored_unit"], lo, hi)
-        out.print(t)
-        for w in info.get("arm_warnings", []):
-            err.print(f"warning: {w}")
+        _render_joint_ranges(info)
+
+
+def _render_joint_ranges(info: dict) -> None:
+    t = Table(title="joint readings covered")
+    for c in ("joint", "name", "unit in file", "min", "max"):
+        t.add_column(c, justify="right" if c in ("min", "max") else "left")
+    for r in info["joint_ranges"]:
+        if "min_deg" in r:
+            lo, hi = f"{r['min_deg']:.2f} deg", f"{r['max_deg']:.2f} deg"
+        else:
+            lo, hi = f"{r['min']:.3f} mm", f"{r['max']:.3f} mm"
+        t.add_row(str(r["column"]), r["name"], r["stored_unit"], lo, hi)
+    out.print(t)
+    for w in info.get("arm_warnings", []):
+        err.print(f"warning: {w}")
+
+
+def _render_sphere_inspect(info: dict) -> None:
+    sp = info["sphere"]
+    out.print(f"{info['n_samples']} probings, {info['n_joints']} joints, artefact sphere: certified diameter "
+              f"{sp['diameter_mm']:g} mm (U95 {sp['u95_mm']:g} mm), {len(sp['spheres'])} sphere(s); /truth "
+              f"{'present (simulated)' if info['has_truth'] else 'absent'}")
+    t = Table(title="probings per sphere")
+    t.add_column("sphere")
+    t.add_column("probings", justify="right")
+    for r in sp["spheres"]:
+        t.add_row(str(r["sphere"]), str(r["n_samples"]))
+    out.print(t)
+    _render_joint_ranges(info)
 
 
 # ------------------------------------------------------------------------------------ calibrate
@@ -290,13 +344,14 @@ def calibrate(
         from ccmma_cli.atomic import guard
         from ccmma_cli.calibration import calibrate as run
         from ccmma_cli.result import CALIBRATION_KIND, default_name, output_paths, write_calibration
-        from ccmma_cli.session import read_session
+        from ccmma_cli.session import read_session, require_board
         from ccmma_cli.settings import load_optimizer
         name = output or default_name(session)
         yaml_path, h5_path = output_paths(name, default=default_name(session))
         # refused before any work with the inputs known now; the writer checks all of them again
         guard([(yaml_path, CALIBRATION_KIND), (h5_path, CALIBRATION_KIND)], [session, arm, config], force)
         s = read_session(session)
+        require_board(s, "calibrate")
         model = _arm(arm or s.arm_name)
         cfg = load_optimizer(config)
         inputs = [session, model.source, cfg.source]
@@ -463,6 +518,10 @@ def import_csv(
     pitch_mm: Annotated[float, typer.Option(min=1e-6, help="Nominal hole pitch of the board, mm.")] = 100.0,
     holes: Annotated[int | None, typer.Option(min=2, help="Holes on the board (default: max hole + 1, "
                                                           "at least 2).")] = None,
+    artefact: Annotated[str, typer.Option(help="board (a hole column) or sphere (probings of a reference sphere: "
+                                               "joint columns, optional sphere and time).")] = "board",
+    sphere_diameter_mm: Annotated[float | None, typer.Option(help="Sphere logs: certified diameter, mm.")] = None,
+    sphere_u95_mm: Annotated[float | None, typer.Option(help="Sphere logs: the certificate's U95 (k = 2), mm.")] = None,
     force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
     quiet: QUIET = False,
 ):
@@ -477,6 +536,20 @@ def import_csv(
         output = in_folder(output, Path(log).stem + ".h5")
         inputs = [log, model.source]
         guard([(output, SESSION_KIND)], inputs, force)
+        if artefact == "sphere":
+            from ccmma_cli.csvlog import read_sphere_csv_log
+            if sphere_diameter_mm is None or sphere_u95_mm is None:
+                raise ConfigError("a sphere log needs the sphere's certificate", path=log,
+                                  field="--sphere-diameter-mm" if sphere_diameter_mm is None else "--sphere-u95-mm",
+                                  fix="give --sphere-diameter-mm D and --sphere-u95-mm U (mm, from the certificate)")
+            s = read_sphere_csv_log(log, model, sphere_diameter_mm, sphere_u95_mm, angle_unit=angle_unit,
+                                    delimiter=resolve_delimiter(delimiter, decimal), decimal=decimal)
+            write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs)
+            _note(f"wrote {output}: {s.n_samples} probings of {len(np.unique(s.sphere_index))} sphere(s) of "
+                  f"{s.sphere_diameter_mm:g} mm, arm {model.name}, angles in {angle_unit}")
+            return
+        if artefact != "board":
+            raise typer.BadParameter("expected board or sphere", param_hint="--artefact")
         s = read_csv_log(log, model, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
                          decimal=decimal, pitch_mm=pitch_mm, n_holes=holes)
         write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs)
@@ -547,6 +620,69 @@ def measure(
         _note(f"wrote {output}: {points.shape[0]} points, arm {cal.arm.name}")
 
 
+# ------------------------------------------------------------------------------------ accept
+
+_DECISION_STYLE = {"conforms": "green", "does-not-conform": "bold red", "undecided": "yellow"}
+
+
+def _render_accept(doc: dict) -> None:
+    from ccmma_cli.accept import worst
+    t = Table(title="acceptance tests, ISO 10360-12-style (decision rule ISO 14253-1, guarded acceptance)")
+    for c in ("test", "session", "placement", "holes", "L mm", "count", "value um", "U um", "MPE um", "decision"):
+        t.add_column(c, justify="left" if c in ("test", "session", "decision") else "right")
+    for r in doc["tests"]:
+        t.add_row(r["test"], Path(r["session"]).name, str(r["placement"]),
+                  "-" if r["holes"] is None else "-".join(str(h) for h in r["holes"]),
+                  "-" if r["length_mm"] is None else f"{r['length_mm']:.3f}", str(r["count"]),
+                  f"{r['value_um']:.2f}", f"{r['u_um']:.2f}", f"{r['mpe_um']:.2f}",
+                  Text(r["decision"], style=_DECISION_STYLE[r["decision"]]))
+    out.print(t)
+    for test, what in (("E_UNI", "largest |E|"), ("L_DIA", "largest L_DIA"), ("P_SIZE", "largest |P_SIZE|"),
+                       ("P_FORM", "largest P_FORM")):
+        w = worst(doc, test)
+        if w is not None:
+            where = f"placement {w['placement']}" if w["test"] in ("E_UNI", "L_DIA") else f"sphere {w['placement']}"
+            holes = f", holes {'-'.join(str(h) for h in w['holes'])}" if w["holes"] else ""
+            out.print(f"{test}: {what} {w['value_um']:.2f} um in {Path(w['session']).name} {where}{holes} "
+                      f"(MPE {w['mpe_um']:.2f} um, U {w['u_um']:.2f} um): {w['decision']}")
+    counts = {d: sum(r["decision"] == d for r in doc["tests"]) for d in _DECISION_STYLE}
+    out.print(f"decision: {doc['decision'].upper()} ({counts['conforms']} conform, {counts['undecided']} undecided, "
+              f"{counts['does-not-conform']} do not conform)")
+
+
+@app.command()
+def accept(
+    calibration: Annotated[Path, typer.Argument(help="Calibration file (NAME.yaml or NAME.h5).")],
+    sessions: Annotated[list[Path], typer.Argument(help="Board sessions (E_UNI, L_DIA) and sphere sessions "
+                                                        "(P_SIZE, P_FORM), held out from the calibration.")],
+    spec: Annotated[Path, typer.Option(help="The arm's specification: MPEs and test uncertainties "
+                                            "(ccmma-spec YAML, e.g. configs/spec-example.yaml).")],
+    pairs: Annotated[str | None, typer.Option(help="E_UNI hole pairs A-B,C-D (0-based; default: the end holes "
+                                                   "and the hole nearest a third of the board).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the decision document as JSON.")] = False,
+    allow_implausible: ALLOW_IMPLAUSIBLE = False,
+    quiet: QUIET = False,
+):
+    """Does the calibrated arm meet its specification? E_UNI, L_DIA, P_SIZE, P_FORM against MPE with the
+    test uncertainty; exit 0 when every test conforms, 1 otherwise."""
+    _state["quiet"] = quiet
+    with _edge():
+        from ccmma_cli.accept import accept as run, parse_pairs
+        from ccmma_cli.result import read_calibration
+        from ccmma_cli.session import read_session
+        from ccmma_cli.spec import load_spec
+        chosen = parse_pairs(pairs)
+        limits = load_spec(spec)
+        cal = read_calibration(calibration, allow_implausible=allow_implausible)
+        doc = run(cal, [read_session(p) for p in sessions], limits, chosen)
+        if as_json:
+            _print_json(doc)
+        else:
+            _render_accept(doc)
+    if doc["decision"] != "conforms":
+        raise typer.Exit(1)
+
+
 # ------------------------------------------------------------------------------------ report
 
 @app.command()
@@ -556,6 +692,8 @@ def report(
     sessions: Annotated[list[Path] | None, typer.Argument(help="More sessions to verify in the report.")] = None,
     force: Annotated[bool, typer.Option(help="Replace an existing report folder.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report's paths and tables as JSON.")] = False,
+    spec: Annotated[Path | None, typer.Option(help="Add the acceptance tests of the sessions against this "
+                                                   "specification (ccmma-spec YAML).")] = None,
     allow_implausible: ALLOW_IMPLAUSIBLE = False,
     quiet: QUIET = False,
 ):
@@ -565,11 +703,14 @@ def report(
         from ccmma_cli.report import make_report
         status = err.status("drawing the report") if not quiet else contextlib.nullcontext()
         with status:
-            rep = make_report(calibration, output, force=force, sessions=sessions, allow_implausible=allow_implausible)
+            rep = make_report(calibration, output, force=force, sessions=sessions, allow_implausible=allow_implausible,
+                              spec=spec)
         if as_json:
             _print_json(rep)
         else:
             _note(f"wrote {rep['index']} and {len(rep['figures'])} figures")
+            if "acceptance" in rep:
+                _note(f"acceptance: {rep['acceptance']['decision']} ({len(rep['acceptance']['tests'])} tests)")
 
 
 # ------------------------------------------------------------------------------------ plan
@@ -589,10 +730,17 @@ def plan(
     config: Annotated[str | None, typer.Option(help="Optimizer config (identifiability tolerance).")] = None,
     seed: Annotated[int, typer.Option(help="Seed of the simulated plan.")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
+    acceptance: Annotated[bool, typer.Option("--acceptance", help="Instead: propose board placements for the "
+                                             "acceptance length test (E_UNI) spanning the arm's reach.")] = False,
+    count: Annotated[int, typer.Option(min=1, max=7, help="--acceptance: how many placements.")] = 5,
     quiet: QUIET = False,
 ):
     """Before measuring: which errors a planned session identifies, how well, and what would help."""
     _state["quiet"] = quiet
+    if acceptance:
+        with _edge():
+            _plan_acceptance(_arm(arm), holes, pitch_mm, count, seed, as_json)
+        return
     with _edge():
         from ccmma_cli.plan import PlanSpec, make_plan
         from ccmma_cli.settings import load_optimizer
@@ -610,6 +758,30 @@ def plan(
             _print_json(rep)
             return
         _render_plan(rep)
+
+
+def _plan_acceptance(model, holes: int, pitch_mm: float, count: int, seed: int, as_json: bool) -> None:
+    from ccmma_cli.plan import acceptance_plan
+    status = err.status("checking candidate placements for reachability") if not _state["quiet"] \
+        else contextlib.nullcontext()
+    with status:
+        rep = acceptance_plan(model, n_holes=holes, pitch_mm=pitch_mm, count=count, seed=seed)
+    if as_json:
+        _print_json(rep)
+        return
+    ws = rep["workspace"]
+    out.print(f"acceptance length test for {rep['arm']}: a board of {rep['holes']} holes ({rep['length_mm']:g} mm) "
+              f"in {len(rep['placements'])} placements; reach: radius {ws['radius_mm'][0]:.0f}..{ws['radius_mm'][2]:.0f}"
+              f" mm, height {ws['z_mm'][0]:.0f}..{ws['z_mm'][2]:.0f} mm (5-95 %)")
+    t = Table(title=f"proposed placements (every hole reachable; {rep['tried']} candidates tried)")
+    for c in ("#", "orientation", "board centre, mm", "--placement"):
+        t.add_column(c)
+    for i, p in enumerate(rep["placements"]):
+        t.add_row(str(i), p["orientation"], ", ".join(f"{v:.0f}" for v in p["center_mm"]), p["placement"])
+    out.print(t)
+    out.print("simulate or record them with: " + " ".join(f"--placement={p['placement']}" for p in rep["placements"]))
+    if len(rep["placements"]) < count:
+        err.print(f"warning: only {len(rep['placements'])} of {count} orientations found a reachable placement")
 
 
 def _render_plan(rep: dict) -> None:

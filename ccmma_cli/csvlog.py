@@ -28,11 +28,13 @@ from ccmma_cli.session import (
     MAX_HOLES,
     MAX_INDEX,
     MAX_PITCH_MM,
+    MAX_SPHERE_DIAMETER_MM,
+    MIN_SAMPLES_PER_SPHERE,
     Session,
     check_samples_per_hole,
 )
 
-INDEX_COLUMNS = ("hole", "placement")
+INDEX_COLUMNS = ("hole", "placement", "sphere")   # sphere: sphere logs only (read_sphere_csv_log)
 OPTIONAL_COLUMNS = ("placement", "time")
 DECIMALS = (".", ",")
 _BAD_DELIMITERS = set('0123456789+-eE"\r\n')
@@ -53,6 +55,7 @@ class CsvLog:
     columns: tuple[str, ...]        # the header as read
     lines: np.ndarray               # (N,) int64: the line number of each data row (1-based)
     source: str
+    sphere: np.ndarray | None = None   # (N,) int64, sphere logs only
 
     @property
     def n_samples(self) -> int:
@@ -131,7 +134,7 @@ def _number(cell: str, decimal: str) -> float | None:
 
 
 def parse_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad", delimiter: str = ",",
-                  decimal: str = ".", require_hole: bool = True) -> CsvLog:
+                  decimal: str = ".", require_hole: bool = True, sphere: bool = False) -> CsvLog:
     """Parse and validate a CSV log against an arm; see the module docstring for the layout.
 
     Revolute columns are read in `angle_unit` and returned in rad; prismatic columns are mm.
@@ -143,7 +146,8 @@ def parse_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad
     delimiter = resolve_delimiter(delimiter, decimal)
     _check_dialect(source, delimiter, decimal)
     rows = _read_rows(source, delimiter)
-    expected = _expected_columns(arm, require_hole)
+    expected = (", ".join(["sphere (optional)", "time (optional)", *arm.joint_names]) if sphere
+                else _expected_columns(arm, require_hole))
     if not rows:
         raise SessionError(f"the file is empty; expected a header naming the columns ({expected}) and one row "
                            "per sample", path=source, fix="Export the log again, with its header line")
@@ -152,7 +156,7 @@ def parse_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad
     if header and all(_number(c, decimal) is not None for c in header):
         raise SessionError(f"line {header_line}: expected a header naming the columns ({expected}), found "
                            "numbers", path=source, fix="Add a header line naming the columns")
-    known = set(arm.joint_names) | {"hole", *OPTIONAL_COLUMNS}
+    known = set(arm.joint_names) | ({"sphere", "time"} if sphere else {"hole", *OPTIONAL_COLUMNS})
     seen: dict[str, int] = {}
     for k, name in enumerate(header):
         if name in seen:
@@ -242,7 +246,34 @@ def parse_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad
     return CsvLog(readings=readings, units=units, hole=column("hole", np.int64),
                   placement=column("placement", np.int64), time_s=column("time", np.float64),
                   columns=tuple(header), lines=np.array([line for line, _ in data], dtype=np.int64),
-                  source=source)
+                  source=source, sphere=column("sphere", np.int64))
+
+
+def read_sphere_csv_log(path: str | os.PathLike, arm: ArmModel, diameter_mm: float, u95_mm: float,
+                        angle_unit: str = "rad", delimiter: str = ",", decimal: str = ".") -> Session:
+    """A CSV log of sphere probings (columns: one per joint, optional `sphere` index and `time`)
+    as a sphere Session (METROLOGY §2) with the certificate's diameter and U95 (mm)."""
+    source = str(path)
+    for name, v, low_ok in (("--sphere-diameter-mm", diameter_mm, False), ("--sphere-u95-mm", u95_mm, True)):
+        if v is None or not math.isfinite(v) or v < 0 or (v == 0 and not low_ok) or v > MAX_SPHERE_DIAMETER_MM:
+            raise SessionError(f"expected a number of mm {'>= 0' if low_ok else '> 0'} and <= "
+                               f"{MAX_SPHERE_DIAMETER_MM:g}, found {v!r}", path=source, field=name,
+                               fix="give the reference sphere's certified diameter and its U95 (k = 2) in mm")
+    log = parse_csv_log(path, arm, angle_unit=angle_unit, delimiter=delimiter, decimal=decimal,
+                        require_hole=False, sphere=True)
+    n = log.n_samples
+    index = log.sphere if log.sphere is not None else np.zeros(n, dtype=np.int64)
+    ids, counts = np.unique(index, return_counts=True)
+    if counts.min() < MIN_SAMPLES_PER_SPHERE:
+        k = int(np.argmin(counts))
+        raise SessionError(f"expected at least {MIN_SAMPLES_PER_SPHERE} probings per sphere, found {int(counts[k])} "
+                           f"for sphere {int(ids[k])}", path=source, field="sphere",
+                           fix="probe each sphere at least 5 times spread over its surface (ISO 10360-12 uses 25)")
+    return Session(arm_name=arm.name, readings=log.readings, hole=np.zeros(n, np.int64),
+                   placement=np.zeros(n, np.int64), pitch_mm=0.0, n_holes=0, board_positions_mm=np.zeros((0, 3)),
+                   units=log.units, created=datetime.now(UTC).isoformat(timespec="seconds"), time_s=log.time_s,
+                   meta={"notes": f"imported from {Path(source).name}"}, source=source, artefact="sphere",
+                   sphere_diameter_mm=float(diameter_mm), sphere_u95_mm=float(u95_mm), sphere_index=index)
 
 
 def _row_of(log: CsvLog, index: int) -> str:

@@ -153,3 +153,86 @@ def make_plan(arm: ArmModel, spec: PlanSpec, config: OptimizerConfig, seed: int 
             for n in gained:
                 report["helps"][n].append(label)
     return report
+
+
+# --------------------------------------------------------------------------------------------
+# Acceptance test plan (ISO 10360-12-style length test: the artefact in several positions and
+# orientations across the measuring volume)
+
+# (label, board direction relative to the radial direction of its centre (deg), rise (deg))
+ACCEPTANCE_ORIENTATIONS = (
+    ("horizontal, tangential", 90.0, 0.0),
+    ("horizontal, radial", 0.0, 0.0),
+    ("horizontal, diagonal", 45.0, 0.0),
+    ("rising 30 deg, tangential", 90.0, 30.0),
+    ("rising 30 deg, diagonal", -45.0, 30.0),
+    ("falling 30 deg, radial", 0.0, -30.0),
+    ("rising 60 deg, tangential", 90.0, 60.0),
+)
+
+
+def workspace(arm: ArmModel, rng: np.random.Generator, n: int = 20000) -> dict:
+    """The nominal arm's reach from uniform random readings inside the joint ranges: the radial
+    distance from the base z axis and the height, each as its 5, 50 and 95 % quantiles (mm)."""
+    from ccmma_cli import kinematics
+    q = rng.uniform(arm.ranges[:, 0], arm.ranges[:, 1], size=(n, arm.n_joints))
+    p = kinematics.positions(arm, q)
+    rho = np.hypot(p[:, 0], p[:, 1])
+    return {"radius_mm": [float(v) for v in np.quantile(rho, [0.05, 0.5, 0.95])],
+            "z_mm": [float(v) for v in np.quantile(p[:, 2], [0.05, 0.5, 0.95])],
+            "radius_max_mm": float(rho.max())}
+
+
+def reachable(arm: ArmModel, placement: Placement, n_holes: int, pitch_mm: float, rng: np.random.Generator) -> bool:
+    """Every hole of the placement reachable by the nominal arm inside its ranges (simulate's IK,
+    24 random starts per hole, the same margin as simulate)."""
+    from ccmma_cli.simulate import board_positions, board_to_base, solve_ik
+    holes = board_to_base(placement, board_positions(n_holes, pitch_mm))
+    margin = 0.02 * (arm.ranges[:, 1] - arm.ranges[:, 0])
+    _, ok = solve_ik(arm, np.zeros((arm.n_joints, 5)), holes, rng, n_starts=24, margin=margin)
+    return bool(ok.all())
+
+
+def acceptance_plan(arm: ArmModel, n_holes: int = 10, pitch_mm: float = 100.0, count: int = 5,
+                    seed: int = 0) -> dict:
+    """Up to `count` board placements for the length test (E_UNI) that span the reach: one per
+    orientation of ACCEPTANCE_ORIENTATIONS in turn (horizontal tangential, radial, diagonal,
+    inclined...), each the reachable candidate centre farthest (in radius, height and azimuth,
+    normalised by the reach) from the centres already chosen. Candidate centres: radii at 35, 55
+    and 75 % of the largest reach, heights at the 10, 50 and 90 % points of the reach's height
+    range (kept a half board's rise inside), azimuths -60, 0, 60 deg."""
+    rng = np.random.default_rng(seed)
+    ws = workspace(arm, rng)
+    spec = PlanSpec(placements=(), n_holes=n_holes, pitch_mm=pitch_mm)
+    half = (n_holes - 1) / 2 * pitch_mm
+    rmax = ws["radius_max_mm"]
+    z_lo, _, z_hi = ws["z_mm"]
+    chosen, tried = [], []
+    for label, turn, rise in ACCEPTANCE_ORIENTATIONS:
+        if len(chosen) >= count:
+            break
+        dz = half * np.sin(np.deg2rad(abs(rise)))
+        lo, hi = z_lo + dz, z_hi - dz
+        heights = [0.5 * (lo + hi)] if lo >= hi else [lo + f * (hi - lo) for f in (0.1, 0.5, 0.9)]
+        cands = []
+        for f in (0.35, 0.55, 0.75):
+            for az in (-60.0, 0.0, 60.0):
+                for z in heights:
+                    a = np.deg2rad(az)
+                    c = np.array([f * rmax * np.cos(a), f * rmax * np.sin(a), z])
+                    key = np.array([f, (z - z_lo) / max(z_hi - z_lo, 1e-9), az / 120.0])
+                    spread = min((float(np.linalg.norm(key - k)) for _, k, _ in chosen), default=0.0)
+                    cands.append((spread, c, key, az))
+        cands.sort(key=lambda t: -t[0])
+        for spread, c, key, az in cands:
+            p = _placement_at(c, az + turn, rise, spec)
+            ok = reachable(arm, p, n_holes, pitch_mm, rng)
+            tried.append({"placement": str(p), "orientation": label, "reachable": ok})
+            if ok:
+                chosen.append((label, key, {"placement": str(p), "orientation": label,
+                                            "center_mm": [round(float(v), 3) for v in c],
+                                            "yaw_deg": float(az + turn), "rise_deg": rise}))
+                break
+    return {"arm": arm.name, "holes": n_holes, "pitch_mm": pitch_mm, "length_mm": 2 * half, "workspace": ws,
+            "placements": [c[2] for c in chosen], "tried": len(tried),
+            "unreachable": [t for t in tried if not t["reachable"]]}

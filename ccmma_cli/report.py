@@ -629,7 +629,24 @@ def _session_section(i: int, rep: dict) -> str:
     return "\n".join(parts)
 
 
-def render_html(fit: Fitted, tables: dict, session_reports: list[dict], calibration_h5: Path) -> str:
+def _acceptance_section(acc: dict) -> str:
+    """The acceptance tests (METROLOGY §3): one row per test, the overall decision first."""
+    rows = [[_td(r["test"]), _td(Path(r["session"]).name), _td(int(r["placement"])),
+             _td("-" if r["holes"] is None else "-".join(str(h) for h in r["holes"])),
+             _td("-" if r["length_mm"] is None else float(r["length_mm"]), 3), _td(int(r["count"])),
+             _td(float(r["value_um"]), 2), _td(float(r["u_um"]), 2), _td(float(r["mpe_um"]), 2), _td(r["decision"])]
+            for r in acc["tests"]]
+    return "\n".join([
+        '<h2 id="acceptance">Acceptance tests (ISO 10360-12-style)</h2>',
+        f'<p>Specification {_e(acc["spec"])}. Decision rule ISO 14253-1, guarded acceptance: conforms when '
+        f"|value| + U ≤ MPE, does not conform when |value| − U &gt; MPE, undecided otherwise. Overall: "
+        f'<strong>{_e(acc["decision"])}</strong>.</p>',
+        _table("acceptance-tests", "acceptance tests (µm)", ["test", "session", "placement", "holes", "L, mm", "count",
+                                                            "value", "U", "MPE", "decision"], rows)])
+
+
+def render_html(fit: Fitted, tables: dict, session_reports: list[dict], calibration_h5: Path,
+                acceptance: dict | None = None) -> str:
     doc = fit.document
     o = doc.get("optimizer") or {}
     g = o.get("gsaa") or {}
@@ -734,6 +751,8 @@ def render_html(fit: Fitted, tables: dict, session_reports: list[dict], calibrat
                          if excluded and o.get("objective_polish") is not None else "")))
     for i, rep in enumerate(session_reports, 1):
         p.append(_session_section(i, rep))
+    if acceptance is not None:
+        p.append(_acceptance_section(acceptance))
     body = "\n".join(p)
     title = f"ccmma calibration report: {arm}"
     return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
@@ -744,8 +763,11 @@ def render_html(fit: Fitted, tables: dict, session_reports: list[dict], calibrat
 # ---------------------------------------------------------------------------------- make_report
 
 def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessions: list | None = None,
-                allow_implausible: bool = False) -> dict:
+                allow_implausible: bool = False, spec: str | os.PathLike | None = None) -> dict:
     """Write `out_dir/index.html` and the figures for a calibration NAME.h5.
+
+    With `spec` (a ccmma-spec file) the page gains the acceptance tests of `sessions` (board
+    sessions: E_UNI, L_DIA; sphere sessions: P_SIZE, P_FORM; sphere sessions are not verified).
 
     `sessions` (paths or `Session` objects) are verified with the calibration and get their own
     tables in the page. The folder is guarded by `check_out_dir`; an earlier report there is
@@ -755,19 +777,29 @@ def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessio
     from ccmma_cli.result import output_paths
     calibration_h5, out_dir = Path(calibration_h5), Path(out_dir)
     inputs = [*output_paths(calibration_h5.with_suffix("")),
-              *(s for s in (sessions or []) if isinstance(s, str | os.PathLike))]
+              *(s for s in (sessions or []) if isinstance(s, str | os.PathLike)), *([spec] if spec else [])]
     _matplotlib()                              # fail early, before any work, when it is missing
     check_out_dir(out_dir, force, inputs)
     fit = load_fitted(calibration_h5, allow_implausible=allow_implausible)
     tables = fitted_tables(fit)
     reports = []
+    acceptance = None
+    if spec is not None and not sessions:
+        raise ReportError("acceptance tests need sessions held out from the calibration", path=spec, field="--spec",
+                          fix="name the board and sphere sessions to test after the calibration")
     if sessions:
         from ccmma_cli.result import read_calibration
         from ccmma_cli.session import Session, read_session
         from ccmma_cli.verify import verify_session
         cal = read_calibration(calibration_h5, allow_implausible=allow_implausible)
-        for s in sessions:
-            reports.append(plain(verify_session(cal, s if isinstance(s, Session) else read_session(s))))
+        loaded = [s if isinstance(s, Session) else read_session(s) for s in sessions]
+        if spec is not None:
+            from ccmma_cli.accept import accept
+            from ccmma_cli.spec import load_spec
+            acceptance = {"spec": str(spec), **accept(cal, loaded, load_spec(spec))}
+        for s in loaded:
+            if s.artefact == "board" or spec is None:   # without a spec a sphere session is refused as before
+                reports.append(plain(verify_session(cal, s)))
     remove_stale_temps(out_dir.parent, is_ours=_is_report_in_making)
     try:
         tmp = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-", dir=out_dir.parent))
@@ -787,9 +819,11 @@ def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessio
             fig_length_errors(figs, fit)
             fig_convergence(figs, fit)
             fig_identified(figs, fit)
-        (tmp / "index.html").write_text(render_html(fit, tables, reports, calibration_h5), encoding="utf-8")
-        (tmp / "tables.yaml").write_text(yaml.safe_dump({"fitted": tables, "sessions": reports}, sort_keys=False,
-                                                        allow_unicode=True, width=100), encoding="utf-8")
+        (tmp / "index.html").write_text(render_html(fit, tables, reports, calibration_h5, acceptance),
+                                        encoding="utf-8")
+        saved = {"fitted": tables, "sessions": reports, **({"acceptance": plain(acceptance)} if acceptance else {})}
+        (tmp / "tables.yaml").write_text(yaml.safe_dump(saved, sort_keys=False, allow_unicode=True, width=100),
+                                         encoding="utf-8")
         figures = [out_dir / p.name for p in figs.written]
         _install(tmp, out_dir, force, inputs)
     except OSError as exc:
@@ -797,7 +831,8 @@ def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessio
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return {"index": str(out_dir / "index.html"), "out_dir": str(out_dir), "figures": [str(p) for p in figures],
-            "tables": str(out_dir / "tables.yaml"), "fitted": tables, "sessions": reports}
+            "tables": str(out_dir / "tables.yaml"), "fitted": tables, "sessions": reports,
+            **({"acceptance": acceptance} if acceptance is not None else {})}
 
 
 __all__ = ["FIGURES", "INSTALL_HINT", "ReportError", "fitted_tables", "load_fitted", "make_report", "render_html"]

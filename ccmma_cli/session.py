@@ -33,6 +33,9 @@ UNITS = ("mm", "rad", "deg")          # allowed per-column entries of /readings 
 ANGLE_UNITS = ("rad", "deg")          # revolute columns
 MIN_SAMPLES_PER_HOLE = 3              # per (placement, hole) actually visited
 META_KEYS = ("operator", "instrument_serial", "notes")
+ARTEFACTS = ("board", "sphere")       # root attr artefact (METROLOGY §2); board when absent
+MIN_SAMPLES_PER_SPHERE = 5            # a sphere fit has 4 unknowns; one more for its uncertainty
+MAX_SPHERE_DIAMETER_MM = 1000.0
 TRUTH_GROUP = "truth"
 
 
@@ -55,6 +58,10 @@ class Session:
     has_truth: bool = False
     source: str = ""
     sha256: str = ""                # of the bytes read (hashed before and after the read: see read_session)
+    artefact: str = "board"         # 'board' or 'sphere' (sphere: hole/placement all 0, no board)
+    sphere_diameter_mm: float | None = None   # certified diameter of the reference sphere
+    sphere_u95_mm: float | None = None        # its certificate's expanded uncertainty (k = 2)
+    sphere_index: np.ndarray | None = None    # (N,) int64: which sphere (or position of it) per sample
 
     @property
     def n_samples(self) -> int:
@@ -329,6 +336,103 @@ def check_samples_per_hole(placement: np.ndarray, hole: np.ndarray, path: str, f
                            f"{MIN_SAMPLES_PER_HOLE} times in different arm poses, or drop that hole")
 
 
+def _read_readings(readings_ds, units, path: str) -> np.ndarray:
+    """The /readings values in canonical units (deg columns converted to rad), checked finite."""
+    readings = np.ascontiguousarray(readings_ds[()], dtype=np.float64)
+    _check_finite(readings, path, "/readings", "sample")
+    for j, u in enumerate(units):
+        # An encoder reading beyond one turn in a column declared rad is almost always degrees
+        # logged as radians (a 30 deg reading looks like 30 rad); nothing sensible can follow.
+        col = readings[:, j]
+        if u == "rad" and np.any(np.abs(col) > 2 * np.pi):
+            i = int(np.argmax(np.abs(col) > 2 * np.pi))
+            raise SessionError(f"column {j + 1} is declared 'rad' but holds {col[i]:g} at sample {i} "
+                               f"({int(np.sum(np.abs(col) > 2 * np.pi))} value(s) beyond 2*pi): these look like "
+                               "degrees logged as radians", path=path, field=f"/readings attr units[{j}]",
+                               fix="set this column's unit to 'deg' if the log is in degrees")
+    deg = np.array([u == "deg" for u in units], dtype=bool)
+    if deg.any():
+        readings[:, deg] = np.deg2rad(readings[:, deg])
+    return readings
+
+
+def _positive_attr(obj, key: str, path: str, field_name: str, low: float, high: float, fix: str,
+                   strict: bool = True) -> float:
+    if key not in obj.attrs:
+        raise SessionError("expected a number (mm), found nothing", path=path, field=field_name, fix=fix)
+    raw = obj.attrs[key]
+    v = _to_float(raw)
+    ok = v is not None and math.isfinite(v) and (low < v if strict else low <= v) and v <= high
+    if not ok:
+        raise SessionError(f"expected a finite number {'>' if strict else '>='} {low:g} and <= {high:g} (mm), "
+                           f"found {_found(raw)}", path=path, field=field_name, fix=fix)
+    return float(v)
+
+
+def _read_sphere_session(f: h5py.File, path: str, arm_name: str, created: str, meta: dict, readings_ds,
+                         units) -> Session:
+    """A sphere artefact session (METROLOGY §2): /sphere attrs diameter_mm, u95_mm; optional
+    /sphere_index; no board and no holes (a board's /hole or /board, if present, are refused)."""
+    n = readings_ds.shape[0]
+    fix = "record the sphere's certificate: /sphere attrs diameter_mm and u95_mm (FORMATS.md, sphere sessions)"
+    for name in ("hole", "board"):
+        if name in f:
+            raise SessionError("expected no board data in a sphere session, found it", path=path,
+                               field=f"/{name}", fix="a session records one artefact: remove /hole and /board, "
+                               "or set the root attribute artefact to 'board'")
+    if "sphere" not in f or not isinstance(f["sphere"], h5py.Group):
+        raise SessionError("expected a group with attributes diameter_mm and u95_mm, found "
+                           + ("nothing" if "sphere" not in f else f"a {type(f['sphere']).__name__}"),
+                           path=path, field="/sphere", fix=fix)
+    group = f["sphere"]
+    diameter = _positive_attr(group, "diameter_mm", path, "/sphere attr diameter_mm", 0.0,
+                              MAX_SPHERE_DIAMETER_MM, fix)
+    u95 = _positive_attr(group, "u95_mm", path, "/sphere attr u95_mm", 0.0, diameter, fix, strict=False)
+    index_ds = _dataset(f, "sphere_index", path, required=False)
+    if index_ds is not None:
+        _check_kind(index_ds, "iu", "an integer dataset (int32)", path)
+        _check_shape(index_ds, (n,), f"({n},)", path)
+    time_ds = _dataset(f, "time", path, required=False)
+    if time_ds is not None:
+        _check_kind(time_ds, "f", "a floating-point dataset (float64)", path)
+        _check_shape(time_ds, (n,), f"({n},)", path)
+    readings = _read_readings(readings_ds, units, path)
+    if index_ds is not None:
+        raw = np.asarray(index_ds[()])
+        bad = (raw < 0) | (raw > MAX_INDEX)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise SessionError(f"expected sphere indices from 0 to {MAX_INDEX}, found {int(raw[i])} at sample {i}",
+                               path=path, field="/sphere_index", fix="number the spheres (or positions) 0, 1, 2, ...")
+        index = raw.astype(np.int64)
+    else:
+        index = np.zeros(n, dtype=np.int64)
+    ids, counts = np.unique(index, return_counts=True)
+    if counts.min() < MIN_SAMPLES_PER_SPHERE:
+        k = int(np.argmin(counts))
+        raise SessionError(f"expected at least {MIN_SAMPLES_PER_SPHERE} probings per sphere, found "
+                           f"{int(counts[k])} for sphere {int(ids[k])}", path=path, field="/sphere_index",
+                           fix="a sphere fit has four unknowns: probe each sphere at least "
+                               f"{MIN_SAMPLES_PER_SPHERE} times (ISO 10360-12 uses 25) spread over its surface")
+    time_s = None
+    if time_ds is not None:
+        time_s = np.ascontiguousarray(time_ds[()], dtype=np.float64)
+        _check_finite(time_s, path, "/time", "time", fix="Repair the time stamps, or remove /time (it is optional)")
+    return Session(arm_name=arm_name, readings=readings, hole=np.zeros(n, np.int64), placement=np.zeros(n, np.int64),
+                   pitch_mm=0.0, n_holes=0, board_positions_mm=np.zeros((0, 3)), units=tuple(units),
+                   created=created, time_s=time_s, meta=meta, has_truth=f"/{TRUTH_GROUP}" in f, source=path,
+                   artefact="sphere", sphere_diameter_mm=diameter, sphere_u95_mm=u95, sphere_index=index)
+
+
+def require_board(session: Session, command: str = "calibrate") -> None:
+    """Refuse a sphere session where a board session (holes) is needed."""
+    if session.artefact != "board":
+        raise SessionError(f"expected a board session (probings in holes), found a {session.artefact} artefact "
+                           f"session: {command} needs hole positions", path=session.source, field="/ attr artefact",
+                           fix=f"give {command} a board session; sphere sessions are for 'ccmma accept' (P_SIZE, "
+                               "P_FORM) and 'ccmma measure'")
+
+
 def read_session(path: str | os.PathLike) -> Session:
     """Read and validate a `ccmma-session` v1 HDF5 file; angles come back in rad.
 
@@ -389,6 +493,11 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
                            ("no arm attribute" if arm_name is None else "an empty string"), path=path,
                            field="/ attr arm", fix="Set the root attribute 'arm' to the arm config's name")
     created = _optional_str_attr(f, "created", path, "/ attr created") or ""
+    artefact = _optional_str_attr(f, "artefact", path, "/ attr artefact") or "board"
+    if artefact not in ARTEFACTS:
+        raise SessionError(f"expected one of {', '.join(ARTEFACTS)}, found {artefact!r}", path=path,
+                           field="/ attr artefact", fix="a session records a board (holes) or a reference "
+                           "sphere; remove the attribute for a board session")
     meta = {}
     for key in META_KEYS:
         value = _optional_str_attr(f, key, path, f"/ attr {key}")
@@ -421,6 +530,9 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
             raise SessionError(f"expected one of {', '.join(UNITS)} for column {k + 1}, found {unit!r}",
                                path=path, field=units_field,
                                fix="Use mm for prismatic and rad or deg for revolute joints")
+
+    if artefact == "sphere":
+        return _read_sphere_session(f, path, arm_name, created, meta, readings_ds, units)
 
     hole_ds = _dataset(f, "hole", path, required=True)
     _check_kind(hole_ds, "iu", "an integer dataset (int32)", path)
@@ -468,21 +580,7 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
         _check_shape(positions_ds, (n_holes, 3), f"(n_holes, 3) = ({n_holes}, 3)", path)
 
     # --- values -----------------------------------------------------------------------------
-    readings = np.ascontiguousarray(readings_ds[()], dtype=np.float64)
-    _check_finite(readings, path, "/readings", "sample")
-    for j, u in enumerate(units):
-        # An encoder reading beyond one turn in a column declared rad is almost always degrees
-        # logged as radians (a 30 deg reading looks like 30 rad); nothing sensible can follow.
-        col = readings[:, j]
-        if u == "rad" and np.any(np.abs(col) > 2 * np.pi):
-            i = int(np.argmax(np.abs(col) > 2 * np.pi))
-            raise SessionError(f"column {j + 1} is declared 'rad' but holds {col[i]:g} at sample {i} "
-                               f"({int(np.sum(np.abs(col) > 2 * np.pi))} value(s) beyond 2*pi): these look like "
-                               "degrees logged as radians", path=path, field=f"/readings attr units[{j}]",
-                               fix="set this column's unit to 'deg' if the log is in degrees")
-    deg = np.array([u == "deg" for u in units], dtype=bool)
-    if deg.any():
-        readings[:, deg] = np.deg2rad(readings[:, deg])
+    readings = _read_readings(readings_ds, units, path)
 
     raw_hole = np.asarray(hole_ds[()])
     bad = (raw_hole < 0) | (raw_hole >= n_holes)   # compared before any cast: a uint64 cannot wrap
@@ -669,7 +767,20 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
                                path=target, field="/time")
     n_holes = int(session.n_holes)
     pitch_mm = float(session.pitch_mm)
-    if n_holes < 2 or not math.isfinite(pitch_mm) or pitch_mm <= 0:
+    sphere = session.artefact == "sphere"
+    if session.artefact not in ARTEFACTS:
+        raise SessionError(f"expected one of {ARTEFACTS}, found {session.artefact!r}", path=target,
+                           field="/ attr artefact")
+    sphere_index = None
+    if sphere:
+        d, u = session.sphere_diameter_mm, session.sphere_u95_mm
+        if not (d is not None and math.isfinite(d) and 0 < d <= MAX_SPHERE_DIAMETER_MM
+                and u is not None and math.isfinite(u) and 0 <= u <= d):
+            raise SessionError(f"expected a diameter in (0, {MAX_SPHERE_DIAMETER_MM:g}] mm and 0 <= u95 <= diameter, "
+                               f"found {d!r} and {u!r}", path=target, field="/sphere")
+        sphere_index = _index_array(session.sphere_index if session.sphere_index is not None
+                                    else np.zeros(n, np.int64), n, target, "/sphere_index")
+    elif n_holes < 2 or not math.isfinite(pitch_mm) or pitch_mm <= 0:
         raise SessionError(f"expected n_holes >= 2 and pitch_mm > 0, found {n_holes} and {pitch_mm}",
                            path=target, field="/board")
     positions = None
@@ -706,15 +817,22 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
             ds = f.create_dataset("readings", data=out, dtype=np.float64)
             width = max(len(u) for u in out_units)
             ds.attrs.create("units", np.array([u.encode() for u in out_units], dtype=f"S{width}"))
-            f.create_dataset("hole", data=hole, dtype=np.int32)
-            f.create_dataset("placement", data=placement, dtype=np.int32)
             if time_s is not None:
                 f.create_dataset("time", data=time_s, dtype=np.float64)
-            board = f.create_group("board")
-            board.attrs["pitch_mm"] = np.float64(pitch_mm)
-            board.attrs["n_holes"] = np.int64(n_holes)
-            if positions is not None:
-                board.create_dataset("positions_mm", data=positions, dtype=np.float64)
+            if sphere:
+                _str_attr(f, "artefact", "sphere")
+                group = f.create_group("sphere")
+                group.attrs["diameter_mm"] = np.float64(session.sphere_diameter_mm)
+                group.attrs["u95_mm"] = np.float64(session.sphere_u95_mm)
+                f.create_dataset("sphere_index", data=sphere_index, dtype=np.int32)
+            else:
+                f.create_dataset("hole", data=hole, dtype=np.int32)
+                f.create_dataset("placement", data=placement, dtype=np.int32)
+                board = f.create_group("board")
+                board.attrs["pitch_mm"] = np.float64(pitch_mm)
+                board.attrs["n_holes"] = np.int64(n_holes)
+                if positions is not None:
+                    board.create_dataset("positions_mm", data=positions, dtype=np.float64)
             if truth_errors is not None:
                 group = f.create_group(TRUTH_GROUP)
                 group.create_dataset("errors", data=truth_errors, dtype=np.float64)
@@ -765,13 +883,21 @@ def describe_session(session: Session, arm=None) -> dict:
             entry["min_deg"] = float(np.rad2deg(col.min()))
             entry["max_deg"] = float(np.rad2deg(col.max()))
         joint_ranges.append(entry)
+    if session.artefact == "sphere":
+        ids, counts = np.unique(session.sphere_index, return_counts=True)
+        placements = []
+        sphere_info = {"diameter_mm": float(session.sphere_diameter_mm), "u95_mm": float(session.sphere_u95_mm),
+                       "spheres": [{"sphere": int(i), "n_samples": int(c)} for i, c in zip(ids, counts, strict=True)]}
     out = {"file": session.source, "arm": session.arm_name, "created": session.created,
+           "artefact": session.artefact,
            "n_samples": session.n_samples, "n_joints": n_joints, "units": list(session.units),
            "n_holes": int(session.n_holes), "pitch_mm": float(session.pitch_mm),
            "board_positions_certified": bool(session.board_positions_certified),
            "board_positions_mm": session.board_positions_mm.tolist(),
            "n_placements": len(placements), "placements": placements, "joint_ranges": joint_ranges,
            "has_truth": bool(session.has_truth), "meta": {str(k): str(v) for k, v in session.meta.items()}}
+    if session.artefact == "sphere":
+        out["sphere"] = sphere_info
     if session.time_s is not None and session.time_s.size:
         t0, t1 = float(session.time_s.min()), float(session.time_s.max())
         out["time_s"] = {"start": t0, "end": t1, "span": t1 - t0}

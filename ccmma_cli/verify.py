@@ -17,7 +17,7 @@ from ccmma_cli.arm import finite_float, load_yaml, short_repr
 from ccmma_cli.errors import CalibrationError, ConfigError
 from ccmma_cli.objective import ErrorStats, Objective
 from ccmma_cli.result import CalibrationModel
-from ccmma_cli.session import Session, read_session
+from ccmma_cli.session import Session, read_session, require_board
 
 
 @dataclass(frozen=True)
@@ -102,6 +102,7 @@ def check_arm(cal: CalibrationModel, session: Session) -> None:
 
 def verify_session(cal: CalibrationModel, session: Session) -> dict:
     """Before/after statistics, the SPAT table and the length table of one session (plain types)."""
+    require_board(session, "verify")
     check_arm(cal, session)
     objective = Objective.from_session(cal.arm, session)
     before = objective.stats(None)

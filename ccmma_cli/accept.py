@@ -1,0 +1,141 @@
+"""Acceptance and re-verification tests, ISO 10360-12-style (METROLOGY §3): E_UNI from board
+sessions, L_DIA per hole, P_SIZE and P_FORM from sphere sessions, each decided against the
+specification's MPE with its test uncertainty (ISO 14253-1 guarded acceptance, spec.decide).
+
+Every number is of calibrated single probings: the calibration's errors applied to each sample's
+readings (kinematics.positions); nothing is averaged except where the test defines a centroid
+(L_DIA) or a fitted sphere (P_SIZE, P_FORM)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ccmma_cli import kinematics
+from ccmma_cli.artefact import fit_sphere
+from ccmma_cli.errors import ConfigError
+from ccmma_cli.result import CalibrationModel
+from ccmma_cli.session import Session
+from ccmma_cli.spec import Spec, decide, overall
+from ccmma_cli.verify import check_arm
+
+
+def parse_pairs(text: str | None) -> list[tuple[int, int]] | None:
+    """"A-B,C-D" (0-based hole indices) -> [(A, B), (C, D)]; None -> None (the default pairs)."""
+    if text is None:
+        return None
+    fix = "write --pairs A-B[,C-D...] with 0-based hole indices, e.g. --pairs 0-9,0-3"
+    pairs = []
+    for item in str(text).split(","):
+        parts = item.strip().split("-")
+        if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+            raise ConfigError(f"expected A-B with two hole indices, found {item.strip()!r}", field="--pairs", fix=fix)
+        a, b = int(parts[0]), int(parts[1])
+        if a == b:
+            raise ConfigError(f"a length needs two different holes, found {item.strip()!r}", field="--pairs", fix=fix)
+        pairs.append((a, b))
+    if not pairs:
+        raise ConfigError("expected at least one pair", field="--pairs", fix=fix)
+    return pairs
+
+
+def default_pairs(visited) -> list[tuple[int, int]]:
+    """Of n visited holes h_0 < ... < h_{n-1}: (h_0, h_{n-1}) and (h_0, h_k), k = round((n-1)/3)."""
+    v = sorted(int(h) for h in visited)
+    out = [(v[0], v[-1])]
+    k = round((len(v) - 1) / 3)
+    if 0 < k < len(v) - 1:
+        out.append((v[0], v[k]))
+    return out
+
+
+def recording_order(session: Session, idx: np.ndarray) -> np.ndarray:
+    """`idx` sorted by /time where the session has it (stable: ties keep file order), else file order."""
+    idx = np.asarray(idx)
+    if session.time_s is None:
+        return np.sort(idx)
+    idx = np.sort(idx)
+    return idx[np.argsort(session.time_s[idx], kind="stable")]
+
+
+def _row(test, session, placement, holes, length_mm, count, value_um, mpe_um, u_um) -> dict:
+    return {"test": test, "session": session.source, "placement": int(placement),
+            "holes": None if holes is None else [int(h) for h in holes],
+            "length_mm": None if length_mm is None else float(length_mm), "count": int(count),
+            "value_um": float(value_um), "mpe_um": float(mpe_um), "u_um": float(u_um),
+            "decision": decide(value_um, u_um, mpe_um)}
+
+
+def length_errors_mm(session: Session, positions: np.ndarray, placement: int, a: int, b: int) -> np.ndarray:
+    """E_k = |p_a,k - p_b,k| - L_ab for the k-th single probings of holes a and b (recording order)."""
+    sel = session.placement == placement
+    ia = recording_order(session, np.flatnonzero(sel & (session.hole == a)))
+    ib = recording_order(session, np.flatnonzero(sel & (session.hole == b)))
+    m = min(ia.size, ib.size)
+    length = float(np.linalg.norm(session.board_positions_mm[b] - session.board_positions_mm[a]))
+    return np.linalg.norm(positions[ia[:m]] - positions[ib[:m]], axis=1) - length
+
+
+def board_rows(cal: CalibrationModel, session: Session, spec: Spec, pairs=None) -> list[dict]:
+    """E_UNI rows (per placement and pair) and L_DIA rows (per placement and hole)."""
+    pos = kinematics.positions(cal.arm, session.readings, cal.errors)
+    rows = []
+    for p in np.unique(session.placement):
+        visited = np.unique(session.hole[session.placement == p])
+        chosen = pairs if pairs is not None else default_pairs(visited)
+        for a, b in chosen:
+            missing = [h for h in (a, b) if h not in visited]
+            if missing:
+                raise ConfigError(f"hole {missing[0]} was not probed in placement {int(p)} of {session.source} "
+                                  f"(probed: {' '.join(str(int(h)) for h in visited)})", field="--pairs",
+                                  fix="choose pairs of probed holes, or leave --pairs out for the default pairs")
+            e = length_errors_mm(session, pos, int(p), a, b)
+            length = float(np.linalg.norm(session.board_positions_mm[b] - session.board_positions_mm[a]))
+            rows.append(_row("E_UNI", session, p, (a, b), length, e.size, 1000.0 * float(np.max(np.abs(e))),
+                             spec.mpe_length_um(length), spec.u_length_um))
+    for p in np.unique(session.placement):
+        for h in np.unique(session.hole[session.placement == p]):
+            pts = pos[(session.placement == p) & (session.hole == h)]
+            ldia = 2.0 * float(np.max(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))
+            rows.append(_row("L_DIA", session, p, (h,), None, pts.shape[0], 1000.0 * ldia, spec.ldia_um,
+                             spec.u_ldia_um))
+    return rows
+
+
+def sphere_results(cal: CalibrationModel, session: Session) -> list[dict]:
+    """Per sphere: the fit, P_SIZE = (2 R - tip diameter) - D (mm), P_FORM = max - min radial (mm),
+    and the standard uncertainty of P_SIZE (fit scatter and the certificate's u95 / 2)."""
+    pos = kinematics.positions(cal.arm, session.readings, cal.errors)
+    out = []
+    for s in np.unique(session.sphere_index):
+        fit = fit_sphere(pos[session.sphere_index == s])
+        psize = 2.0 * fit.radius_mm - cal.arm.tip_diameter_mm - session.sphere_diameter_mm
+        u = float(np.hypot(2.0 * fit.u_radius_mm, session.sphere_u95_mm / 2.0))
+        out.append({"sphere": int(s), "fit": fit, "psize_mm": float(psize), "pform_mm": fit.form_mm,
+                    "u_psize_mm": u, "center_mm": fit.center_mm.tolist(), "radius_mm": fit.radius_mm})
+    return out
+
+
+def sphere_rows(cal: CalibrationModel, session: Session, spec: Spec) -> list[dict]:
+    rows = []
+    for r in sphere_results(cal, session):
+        n = r["fit"].n_points
+        rows.append(_row("P_SIZE", session, r["sphere"], None, None, n, 1000.0 * r["psize_mm"], spec.psize_um,
+                         spec.u_psize_um))
+        rows.append(_row("P_FORM", session, r["sphere"], None, None, n, 1000.0 * r["pform_mm"], spec.pform_um,
+                         spec.u_pform_um))
+    return rows
+
+
+def accept(cal: CalibrationModel, sessions: list[Session], spec: Spec, pairs=None) -> dict:
+    """The METROLOGY §3 document: {"decision": D, "tests": [row, ...]}."""
+    rows = []
+    for s in sessions:
+        check_arm(cal, s)
+        rows += sphere_rows(cal, s, spec) if s.artefact == "sphere" else board_rows(cal, s, spec, pairs)
+    return {"decision": overall(r["decision"] for r in rows), "tests": rows}
+
+
+def worst(doc: dict, test: str) -> dict | None:
+    """The row of `test` with the largest |value| (where it occurred), None when there is none."""
+    rows = [r for r in doc["tests"] if r["test"] == test]
+    return max(rows, key=lambda r: abs(r["value_um"])) if rows else None
