@@ -123,8 +123,8 @@ def simulate(
     seating_noise_mm: Annotated[float, typer.Option(min=0, help="Needle seating noise per axis.")] = 0.015,
     outliers: Annotated[float, typer.Option(min=0, max=0.5, help="Fraction of slipped-needle samples.")] = 0.0,
     angle_unit: Annotated[str, typer.Option(help="Unit of revolute columns in the file: rad or deg.")] = "rad",
-    artefact: Annotated[str, typer.Option(help="board (holes) or sphere (probings of a reference sphere; "
-                                               "--seating-noise-mm is then the contact error along the normal).")] = "board",
+    artefact: Annotated[str, typer.Option(help="board (holes) or sphere (probings of a reference sphere; --seating-"
+                                               "noise-mm is then the contact error along the normal).")] = "board",
     sphere_diameter_mm: Annotated[float | None, typer.Option(help="Sphere sessions: certified diameter, mm.")] = None,
     sphere_u95_mm: Annotated[float, typer.Option(min=0, help="Sphere sessions: the certificate's U95, mm.")] = 0.001,
     sphere_center: Annotated[list[str] | None, typer.Option(
@@ -667,7 +667,8 @@ def accept(
     test uncertainty; exit 0 when every test conforms, 1 otherwise."""
     _state["quiet"] = quiet
     with _edge():
-        from ccmma_cli.accept import accept as run, parse_pairs
+        from ccmma_cli.accept import accept as run
+        from ccmma_cli.accept import parse_pairs
         from ccmma_cli.result import read_calibration
         from ccmma_cli.session import read_session
         from ccmma_cli.spec import load_spec
@@ -771,7 +772,8 @@ def _plan_acceptance(model, holes: int, pitch_mm: float, count: int, seed: int, 
         return
     ws = rep["workspace"]
     out.print(f"acceptance length test for {rep['arm']}: a board of {rep['holes']} holes ({rep['length_mm']:g} mm) "
-              f"in {len(rep['placements'])} placements; reach: radius {ws['radius_mm'][0]:.0f}..{ws['radius_mm'][2]:.0f}"
+              f"in {len(rep['placements'])} placements; reach: radius "
+              f"{ws['radius_mm'][0]:.0f}..{ws['radius_mm'][2]:.0f}"
               f" mm, height {ws['z_mm'][0]:.0f}..{ws['z_mm'][2]:.0f} mm (5-95 %)")
     t = Table(title=f"proposed placements (every hole reachable; {rep['tried']} candidates tried)")
     for c in ("#", "orientation", "board centre, mm", "--placement"):

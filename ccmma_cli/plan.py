@@ -224,7 +224,7 @@ def acceptance_plan(arm: ArmModel, n_holes: int = 10, pitch_mm: float = 100.0, c
                     spread = min((float(np.linalg.norm(key - k)) for _, k, _ in chosen), default=0.0)
                     cands.append((spread, c, key, az))
         cands.sort(key=lambda t: -t[0])
-        for spread, c, key, az in cands:
+        for _, c, key, az in cands:
             p = _placement_at(c, az + turn, rise, spec)
             ok = reachable(arm, p, n_holes, pitch_mm, rng)
             tried.append({"placement": str(p), "orientation": label, "reachable": ok})

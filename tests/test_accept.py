@@ -15,11 +15,11 @@ from cliutil import assert_refused, run
 from ccmma_cli import reference
 from ccmma_cli.accept import accept, default_pairs, sphere_results
 from ccmma_cli.arm import load_arm
+from ccmma_cli.artefact import simulate_sphere_session
 from ccmma_cli.plan import acceptance_plan
 from ccmma_cli.result import read_calibration
 from ccmma_cli.session import read_session, write_session
 from ccmma_cli.simulate import Placement, error_table, simulate_session
-from ccmma_cli.artefact import simulate_sphere_session
 from ccmma_cli.spec import CONFORMS, NOT_CONFORMS, UNDECIDED, decide, load_spec, overall
 
 ROOT = Path(__file__).resolve().parent.parent
