@@ -311,6 +311,15 @@ def _check_shape(ds: h5py.Dataset, shape: tuple[int, ...], expected: str, path: 
                            fix="Every dataset must have one entry per sample (FORMATS.md)")
 
 
+def _per_sample(f: h5py.File, name: str, kinds: str, expected: str, n: int, path: str) -> h5py.Dataset | None:
+    """An optional per-sample dataset (N,) of the given dtype kinds, or None when absent."""
+    ds = _dataset(f, name, path, required=False)
+    if ds is not None:
+        _check_kind(ds, kinds, expected, path)
+        _check_shape(ds, (n,), f"({n},)", path)
+    return ds
+
+
 def _check_finite(values: np.ndarray, path: str, field_name: str, what: str,
                   fix: str = "Drop or re-measure the invalid samples before calibrating") -> None:
     bad = ~np.isfinite(values)
@@ -388,14 +397,8 @@ def _read_sphere_session(f: h5py.File, path: str, arm_name: str, created: str, m
     diameter = _positive_attr(group, "diameter_mm", path, "/sphere attr diameter_mm", 0.0,
                               MAX_SPHERE_DIAMETER_MM, fix)
     u95 = _positive_attr(group, "u95_mm", path, "/sphere attr u95_mm", 0.0, diameter, fix, strict=False)
-    index_ds = _dataset(f, "sphere_index", path, required=False)
-    if index_ds is not None:
-        _check_kind(index_ds, "iu", "an integer dataset (int32)", path)
-        _check_shape(index_ds, (n,), f"({n},)", path)
-    time_ds = _dataset(f, "time", path, required=False)
-    if time_ds is not None:
-        _check_kind(time_ds, "f", "a floating-point dataset (float64)", path)
-        _check_shape(time_ds, (n,), f"({n},)", path)
+    index_ds = _per_sample(f, "sphere_index", "iu", "an integer dataset (int32)", n, path)
+    time_ds = _per_sample(f, "time", "f", "a floating-point dataset (float64)", n, path)
     readings = _read_readings(readings_ds, units, path)
     if index_ds is not None:
         raw = np.asarray(index_ds[()])
@@ -537,14 +540,8 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
     hole_ds = _dataset(f, "hole", path, required=True)
     _check_kind(hole_ds, "iu", "an integer dataset (int32)", path)
     _check_shape(hole_ds, (n,), f"({n},)", path)
-    placement_ds = _dataset(f, "placement", path, required=False)
-    if placement_ds is not None:
-        _check_kind(placement_ds, "iu", "an integer dataset (int32)", path)
-        _check_shape(placement_ds, (n,), f"({n},)", path)
-    time_ds = _dataset(f, "time", path, required=False)
-    if time_ds is not None:
-        _check_kind(time_ds, "f", "a floating-point dataset (float64)", path)
-        _check_shape(time_ds, (n,), f"({n},)", path)
+    placement_ds = _per_sample(f, "placement", "iu", "an integer dataset (int32)", n, path)
+    time_ds = _per_sample(f, "time", "f", "a floating-point dataset (float64)", n, path)
 
     if "board" not in f:
         raise SessionError("expected a group with attributes pitch_mm and n_holes, found nothing", path=path,
