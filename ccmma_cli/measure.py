@@ -56,7 +56,7 @@ def load_log(path: str | os.PathLike, cal: CalibrationModel, angle_unit: str = "
         from ccmma_cli.verify import check_arm
         s = read_session(path)
         check_arm(cal, s)
-        extra = {"hole": s.hole, "placement": s.placement}
+        extra = {"sphere": s.sphere_index} if s.artefact == "sphere" else {"hole": s.hole, "placement": s.placement}
         if s.time_s is not None:
             extra["time"] = s.time_s
         return MeasureLog(arm_name=s.arm_name, readings=s.readings, extra=extra, kind="session", source=source)
@@ -130,7 +130,7 @@ def envelope(points: np.ndarray) -> dict:
 
 
 def _cell(name: str, value) -> str:
-    return str(int(value)) if name in ("hole", "placement") else repr(float(value))
+    return str(int(value)) if name in ("hole", "placement", "sphere") else repr(float(value))
 
 
 POINTS_HEADER = "sample,x_mm,y_mm,z_mm"
