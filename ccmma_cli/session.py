@@ -381,14 +381,14 @@ def _positive_attr(obj, key: str, path: str, field_name: str, low: float, high: 
 def _read_sphere_session(f: h5py.File, path: str, arm_name: str, created: str, meta: dict, readings_ds,
                          units) -> Session:
     """A sphere artefact session (METROLOGY §2): /sphere attrs diameter_mm, u95_mm; optional
-    /sphere_index; no board and no holes (a board's /hole or /board, if present, are refused)."""
+    /sphere_index; no board and no holes (a board's /hole, /placement or /board are refused)."""
     n = readings_ds.shape[0]
     fix = "record the sphere's certificate: /sphere attrs diameter_mm and u95_mm (FORMATS.md, sphere sessions)"
-    for name in ("hole", "board"):
+    for name in ("hole", "placement", "board"):
         if name in f:
             raise SessionError("expected no board data in a sphere session, found it", path=path,
-                               field=f"/{name}", fix="a session records one artefact: remove /hole and /board, "
-                               "or set the root attribute artefact to 'board'")
+                               field=f"/{name}", fix="a session records one artefact: remove /hole, /placement "
+                               "and /board, or set the root attribute artefact to 'board'")
     if "sphere" not in f or not isinstance(f["sphere"], h5py.Group):
         raise SessionError("expected a group with attributes diameter_mm and u95_mm, found "
                            + ("nothing" if "sphere" not in f else f"a {type(f['sphere']).__name__}"),

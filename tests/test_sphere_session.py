@@ -62,6 +62,8 @@ SESSION_REFUSALS = [
     (_replace("sphere_index", np.zeros(16, dtype=np.float64)), ["/sphere_index", "integer"]),
     (_replace("sphere_index", np.full(16, -1, dtype=np.int32)), ["/sphere_index", "from 0"]),
     (lambda f: f.create_dataset("hole", data=np.zeros(16, np.int32)), ["/hole", "no board data"]),
+    (lambda f: f.create_dataset("placement", data=np.zeros(16, np.int32)), ["/placement", "no board data"]),
+    (lambda f: f.create_group("board"), ["/board", "no board data"]),
 ]
 
 
