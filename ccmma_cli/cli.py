@@ -650,6 +650,18 @@ def _render_accept(doc: dict) -> None:
               f"{counts['does-not-conform']} do not conform)")
 
 
+def _render_sphere_fits(cal, spheres) -> None:
+    from ccmma_cli.accept import sphere_results
+    for s in spheres:
+        for r in sphere_results(cal, s):
+            c = r["center_mm"]
+            out.print(f"{Path(s.source).name} sphere {r['sphere']}: centre ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) mm, "
+                      f"diameter {2 * r['radius_mm'] - cal.arm.tip_diameter_mm:.4f} mm (certified "
+                      f"{s.sphere_diameter_mm:g}, tip {cal.arm.tip_diameter_mm:g}), {r['fit'].n_points} probings; "
+                      f"u(P_SIZE) {1000 * r['u_psize_mm']:.2f} um from the fit's scatter and the certificate "
+                      "(not the test's U)")
+
+
 @app.command()
 def accept(
     calibration: Annotated[Path, typer.Argument(help="Calibration file (NAME.yaml or NAME.h5).")],
@@ -675,11 +687,13 @@ def accept(
         chosen = parse_pairs(pairs)
         limits = load_spec(spec)
         cal = read_calibration(calibration, allow_implausible=allow_implausible)
-        doc = run(cal, [read_session(p) for p in sessions], limits, chosen)
+        loaded = [read_session(p) for p in sessions]
+        doc = run(cal, loaded, limits, chosen)
         if as_json:
             _print_json(doc)
         else:
             _render_accept(doc)
+            _render_sphere_fits(cal, [s for s in loaded if s.artefact == "sphere"])
     if doc["decision"] != "conforms":
         raise typer.Exit(1)
 

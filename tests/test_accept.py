@@ -164,6 +164,8 @@ def test_exit_code_and_json_document_shape(world, tmp_path):
     assert code == 1 and doc["decision"] == NOT_CONFORMS
     r = run("accept", world["dir"] / "cal.yaml", world["dir"] / "held.h5", "--spec", SPEC)
     assert r.exit_code == 0 and "decision: CONFORMS" in r.output and "E_UNI: largest |E|" in r.output
+    r = run("accept", world["dir"] / "cal.yaml", world["dir"] / "sphere.h5", "--spec", SPEC)
+    assert r.exit_code == 0 and "sphere.h5 sphere 2: centre" in " ".join(r.output.split()), r.output
 
 
 # ------------------------------------------------------------------------ decisions at the guard band
