@@ -4,6 +4,7 @@ call the library and render; library errors (CcmmaError) become one paragraph an
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import gc
 import json
 import os
@@ -82,6 +83,31 @@ def _arm(name_or_path: str):
     return load_arm(name_or_path)
 
 
+def _triple(text: str, option: str) -> np.ndarray:
+    """'X,Y,Z' -> three finite floats, or a BadParameter naming the option."""
+    try:
+        values = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        values = np.zeros(0)
+    if values.shape != (3,) or not np.all(np.isfinite(values)):
+        raise typer.BadParameter(f"expected three numbers X,Y,Z in mm, found {text!r}", param_hint=option)
+    return values
+
+
+def _drift(text: str | None) -> tuple[float, float] | None:
+    """'T' or 'T0:T1' (°C) -> (T0, T1), within the range a session may record."""
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(":")]
+    except ValueError:
+        values = []
+    if len(values) not in (1, 2) or not all(0.0 <= v <= 50.0 for v in values):
+        raise typer.BadParameter(f"expected T or T0:T1 in °C between 0 and 50, found {text!r}",
+                                 param_hint="--arm-temperature-C")
+    return (values[0], values[-1])
+
+
 def _json_safe(obj):
     """NaN / inf (an undefined statistic, e.g. no hole pairs) as null: strict JSON has no NaN."""
     if isinstance(obj, dict):
@@ -108,7 +134,7 @@ def _fmt(v: float, digits: int = 4) -> str:
 def simulate(
     output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write (.h5).")],
     arm: Annotated[str, typer.Option(help="Arm config: a path or a name in configs/.")] = "ccmma-4dof",
-    errors: Annotated[str, typer.Option(help="True errors: paper (MODEL.md Table 2), zero, random, "
+    errors: Annotated[str, typer.Option(help="True errors: paper (docs/MODEL.md §2, Table 2), zero, random, "
                                              "or a YAML file.")] = "paper",
     error_scale: Annotated[float, typer.Option(help="Scale of --errors random.")] = 1.0,
     seed: Annotated[int, typer.Option(help="Seed of the one random generator.")] = 0,
@@ -130,6 +156,14 @@ def simulate(
     sphere_center: Annotated[list[str] | None, typer.Option(
         help="Sphere sessions: centre X,Y,Z in mm (base frame); repeat for several spheres or positions.")] = None,
     points_per_sphere: Annotated[int, typer.Option(help="Sphere sessions: probings per sphere.")] = 25,
+    tool_mm: Annotated[str | None, typer.Option(help="The true probe tip X,Y,Z in the last frame, mm, in place of "
+                                                     "the arm config's (recorded under /truth).")] = None,
+    board_temperature_c: Annotated[float | None, typer.Option("--board-temperature-C", help="The board's "
+                                                              "temperature, °C (every placement).")] = None,
+    board_cte: Annotated[float, typer.Option(help="The board's expansion coefficient, 1/K.")] = 11.5e-6,
+    arm_temperature_c: Annotated[str | None, typer.Option("--arm-temperature-C", help="The arm's temperature, °C: "
+                                                          "T, or T0:T1 for a drift over the session (the arm's "
+                                                          "coefficients come from its config).")] = None,
     force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
     quiet: QUIET = False,
 ):
@@ -149,17 +183,28 @@ def simulate(
             raise typer.BadParameter("expected board or sphere", param_hint="--artefact")
         rng = np.random.default_rng(seed)
         table = error_table(errors, model, rng, scale=error_scale)
+        true_arm = model if tool_mm is None else dataclasses.replace(model, tool_mm=_triple(tool_mm, "--tool-mm"))
         if artefact == "sphere":
-            _simulate_sphere(output, model, table, errors, seed, angle_unit, sphere_diameter_mm, sphere_u95_mm,
+            if board_temperature_c is not None or arm_temperature_c is not None:
+                raise typer.BadParameter("sphere sessions carry no temperatures", param_hint="--artefact sphere")
+            _simulate_sphere(output, true_arm, table, errors, seed, angle_unit, sphere_diameter_mm, sphere_u95_mm,
                              sphere_center, points_per_sphere, NoiseModel(revolute_noise_rad, prismatic_noise_mm,
                                                                           seating_noise_mm), force, inputs)
             return
         places = [Placement.parse(p) for p in (placement or ["700,-450,0,90"])]
         noise = NoiseModel(revolute_rad=revolute_noise_rad, prismatic_mm=prismatic_noise_mm,
                            seating_mm=seating_noise_mm, outlier_fraction=outliers)
-        session, truth = simulate_session(model, table, places, n_holes=holes, pitch_mm=pitch_mm,
-                                          poses_per_hole=poses_per_hole, noise=noise, seed=seed,
-                                          angle_unit=angle_unit)
+        if board_temperature_c is None and arm_temperature_c is None:
+            session, truth = simulate_session(true_arm, table, places, n_holes=holes, pitch_mm=pitch_mm,
+                                              poses_per_hole=poses_per_hole, noise=noise, seed=seed,
+                                              angle_unit=angle_unit)
+        else:
+            from ccmma_cli.thermal import simulate_warm
+            session, truth = simulate_warm(true_arm, table, places, board_C=board_temperature_c,
+                                           board_cte_per_K=board_cte, arm_C=_drift(arm_temperature_c),
+                                           n_holes=holes, pitch_mm=pitch_mm, poses_per_hole=poses_per_hole,
+                                           noise=noise, seed=seed, angle_unit=angle_unit)
+        truth = dataclasses.replace(truth, attrs={**(truth.attrs or {}), "tool_mm": list(true_arm.tool_mm)})
         write_session(output, session, truth, force=force, angle_unit=angle_unit, inputs=inputs)
         _note(f"wrote {output}: {session.n_samples} samples, {len(places)} placement(s), "
                   f"{holes} holes, arm {model.name}, errors '{errors}'")
@@ -187,16 +232,20 @@ def _simulate_sphere(output, model, table, errors, seed, angle_unit, diameter, u
 
 @app.command()
 def inspect(
-    session: Annotated[Path, typer.Argument(help="Session file (.h5).")],
+    session: Annotated[Path, typer.Argument(help="Session file (.h5), or a calibration (NAME.yaml or NAME.h5).")],
     arm: Annotated[str | None, typer.Option(help="Arm config for joint names (default: the "
                                                  "session's arm, if found).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
     quiet: QUIET = False,
 ):
-    """Summarise a session file: arm, samples per hole and placement, joint ranges, units."""
+    """Summarise a session file (arm, samples per hole and placement, joint ranges, units) or a calibration."""
     _state["quiet"] = quiet
     with _edge():
+        from ccmma_cli.result import is_calibration_file
         from ccmma_cli.session import describe_session, read_session
+        if session.is_file() and is_calibration_file(session):
+            _inspect_calibration(session, as_json)
+            return
         s = read_session(session)
         model = None
         try:
@@ -222,10 +271,22 @@ def inspect(
         t.add_column("placement")
         t.add_column("samples", justify="right")
         t.add_column("holes (samples)")
+        thermal = info["board_cte_per_K"] is not None or info["arm_temperature"] is not None
+        if thermal:
+            t.add_column("board °C", justify="right")
+            t.add_column("arm °C (min-max)", justify="right")
         for p in info["placements"]:
-            t.add_row(str(p["placement"]), str(p["n_samples"]),
-                      " ".join(f"{h['hole']}:{h['n_samples']}" for h in p["holes"]))
+            cells = [str(p["placement"]), str(p["n_samples"]), " ".join(f"{h['hole']}:{h['n_samples']}"
+                                                                        for h in p["holes"])]
+            if thermal:
+                arm_c = p.get("arm_C")
+                cells += [f"{p['board_C']:.2f}" if "board_C" in p else "-",
+                          f"{arm_c['min']:.2f}-{arm_c['max']:.2f}" if arm_c else "-"]
+            t.add_row(*cells)
         out.print(t)
+        if thermal:
+            out.print(f"board expansion {_fmt(info['board_cte_per_K'] or 0.0, 7)} /K; arm temperatures "
+                      f"{info['arm_temperature'] or 'absent'}")
         _render_joint_ranges(info)
 
 
@@ -258,6 +319,26 @@ def _render_sphere_inspect(info: dict) -> None:
     _render_joint_ranges(info)
 
 
+def _inspect_calibration(path: Path, as_json: bool) -> None:
+    from ccmma_cli.result import describe_calibration, read_calibration
+    info = describe_calibration(read_calibration(path, allow_implausible=True))
+    if as_json:
+        _print_json(info)
+        return
+    out.print(f"{path}: calibration of arm {info['arm']} ({info['n_joints']} joints), {len(info['identified'])} "
+              f"identified errors, created {info['created'] or '-'}, fitted on {info['session'] or '-'}")
+    out.print("plausibility: " + ("all checks passed" if info["plausible"] is not False
+                                  else "IMPLAUSIBLE (" + ", ".join(info["failed_checks"]) + ")"))
+    out.print("probe tip (tool_mm): " + ", ".join(f"{v:+.4f}" for v in info["tool_mm"]) + " mm")
+    if "probe" in info:
+        pr = info["probe"]
+        unc = pr["tool_uncertainty_mm"] or {}
+        out.print("qualified probe: " + "; ".join(f"{k} {pr['tool_mm'][i]:+.4f} ± {unc[k]:.4f}" if k in unc else
+                                                   f"{k} {pr['tool_mm'][i]:+.4f} (kept)"
+                                                   for i, k in enumerate(("tool_x", "tool_y", "tool_z")))
+                  + f" mm; before: {', '.join(f'{v:+.4f}' for v in pr['previous_tool_mm'])}")
+
+
 # ------------------------------------------------------------------------------------ calibrate
 
 def _progress_callback(progress: Progress, task) -> callable:
@@ -281,7 +362,7 @@ def _stats_table(title: str, rep: dict) -> Table:
 
 def _render_calibration(doc: dict, yaml_path: Path, h5_path: Path) -> None:
     st = doc["stats"]
-    out.print(_stats_table("errors, mm (MODEL.md §6; the paper's Figures 7 and 8)", st))
+    out.print(_stats_table("errors, mm (docs/MODEL.md §6; the paper's Figures 7 and 8)", st))
     imp = st["improvement"]
     out.print(f"improvement: mean position error {imp['position_mean']:.2f}x, "
               f"max length error {imp['length_max']:.2f}x")
@@ -522,6 +603,8 @@ def import_csv(
                                                "joint columns, optional sphere and time).")] = "board",
     sphere_diameter_mm: Annotated[float | None, typer.Option(help="Sphere logs: certified diameter, mm.")] = None,
     sphere_u95_mm: Annotated[float | None, typer.Option(help="Sphere logs: the certificate's U95 (k = 2), mm.")] = None,
+    board_cte: Annotated[float | None, typer.Option(help="The board's expansion coefficient, 1/K (needed with a "
+                                                         "board_temperature_C column; steel 11.5e-6).")] = None,
     force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
     quiet: QUIET = False,
 ):
@@ -551,7 +634,7 @@ def import_csv(
         if artefact != "board":
             raise typer.BadParameter("expected board or sphere", param_hint="--artefact")
         s = read_csv_log(log, model, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
-                         decimal=decimal, pitch_mm=pitch_mm, n_holes=holes)
+                         decimal=decimal, pitch_mm=pitch_mm, n_holes=holes, board_cte_per_K=board_cte)
         write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs)
         _note(f"wrote {output}: {s.n_samples} samples, {len(np.unique(s.placement))} placement(s), "
                   f"{s.n_holes} holes at {s.pitch_mm:g} mm, arm {model.name}, angles in {angle_unit}")
@@ -696,6 +779,68 @@ def accept(
             _render_sphere_fits(cal, [s for s in loaded if s.artefact == "sphere"])
     if doc["decision"] != "conforms":
         raise typer.Exit(1)
+
+
+# ------------------------------------------------------------------------------------ probe
+
+def _render_probe(doc: dict) -> None:
+    pr = doc["probe"]
+    t = Table(title="probe tip offset in the last frame, mm")
+    for c in ("component", "before", "after", "uncertainty (1 sigma)", "status"):
+        t.add_column(c, justify="left" if c in ("component", "status") else "right")
+    for k, name in enumerate(("tool_x", "tool_y", "tool_z")):
+        unc = pr["tool_uncertainty_mm"].get(name)
+        t.add_row(name, f"{pr['previous_tool_mm'][k]:+.4f}", f"{pr['tool_mm'][k]:+.4f}",
+                  "-" if unc is None else f"{unc:.4f}", "identified" if unc is not None else "kept")
+    out.print(t)
+    for name in pr["fixed"]:
+        out.print(f"{name} not identified: {pr['fixed_reasons'][name]}")
+    t = Table(title="single-point articulation L_DIA = 2 max |p - c| per hole, mm")
+    for c in ("session", "placement", "hole", "samples", "before", "after"):
+        t.add_column(c, justify="left" if c == "session" else "right")
+    for r in pr["ldia"]:
+        t.add_row(Path(r["session"]).name, str(r["placement"]), str(r["hole"]), str(r["samples"]),
+                  _fmt(r["before_mm"]), _fmt(r["after_mm"]))
+    out.print(t)
+
+
+@app.command()
+def probe(
+    calibration: Annotated[Path, typer.Argument(help="Calibration of the arm (NAME.yaml with NAME.h5 beside it).")],
+    sessions: Annotated[list[Path], typer.Argument(help="Hole sessions probed with the new probe (one hole is "
+                                                        "enough; more holes add the board's distances).")],
+    output: Annotated[str, typer.Option("-o", "--output", help="Output NAME: writes NAME.yaml and NAME.h5, the "
+                                        "calibration with the new probe.")],
+    config: Annotated[str | None, typer.Option(help="Optimizer config (its identifiability tolerance).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the new calibration document as JSON.")] = False,
+    force: Annotated[bool, typer.Option(help="Overwrite a previous output.")] = False,
+    quiet: QUIET = False,
+):
+    """Qualify a new probe on a calibrated arm: keep the arm's errors, identify the probe's tip offset."""
+    _state["quiet"] = quiet
+    with _edge():
+        from ccmma_cli import probe as pq
+        from ccmma_cli.atomic import guard
+        from ccmma_cli.result import CALIBRATION_KIND, output_paths, read_calibration, write_probe_calibration
+        from ccmma_cli.session import read_session, require_board, session_sha256
+        from ccmma_cli.settings import load_optimizer
+        from ccmma_cli.verify import check_arm
+        yaml_path, h5_path = output_paths(output, default=Path(calibration).stem + ".probe")
+        inputs = [*output_paths(Path(calibration).with_suffix("")), *sessions]
+        guard([(yaml_path, CALIBRATION_KIND), (h5_path, CALIBRATION_KIND)], inputs, force)
+        cal = read_calibration(calibration)
+        loaded = [read_session(p) for p in sessions]
+        for s in loaded:
+            require_board(s, "probe")
+            check_arm(cal, s)
+        fit = pq.qualify_sessions(cal.arm, cal.errors, loaded, load_optimizer(config).tolerance)
+        probe_doc = pq.probe_document(fit, cal.arm.tool_mm, str(calibration), session_sha256(calibration), loaded)
+        yaml_path, h5_path, doc = write_probe_calibration(yaml_path, cal, probe_doc, force=force, inputs=inputs)
+        if as_json:
+            _print_json(doc)
+        else:
+            _render_probe(doc)
+        _note(f"wrote {yaml_path} and {h5_path}")
 
 
 # ------------------------------------------------------------------------------------ report
