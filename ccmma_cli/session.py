@@ -386,7 +386,8 @@ def _read_sphere_session(f: h5py.File, path: str, arm_name: str, created: str, m
     """A sphere artefact session (METROLOGY §2): /sphere attrs diameter_mm, u95_mm; optional
     /sphere_index; no board and no holes (a board's /hole, /placement or /board are refused)."""
     n = readings_ds.shape[0]
-    fix = "record the sphere's certificate: /sphere attrs diameter_mm and u95_mm (FORMATS.md, sphere sessions)"
+    fix = ("record the sphere's certificate: /sphere attrs diameter_mm and u95_mm (FORMATS.md, "
+           "'Sphere sessions (ccmma-session v1, optional fields)')")
     for name in ("hole", "placement", "board"):
         if name in f:
             raise SessionError("expected no board data in a sphere session, found it", path=path,

@@ -393,6 +393,7 @@ def test_board_commands_refuse_a_sphere_session(world):
     assert_refused(run("calibrate", d / "sphere.h5", "-o", d / "x", "--arm", d / "arm-tip6.yaml"),
                    "sphere.h5", "/ attr artefact", "board session")
     assert_refused(run("verify", d / "cal.yaml", d / "sphere.h5"), "/ attr artefact", "board session")
+    assert_refused(run("probe", d / "cal.yaml", d / "sphere.h5", "-o", d / "P"), "/ attr artefact", "probe")
     assert not (d / "x.yaml").exists()
 
 

@@ -150,3 +150,11 @@ def test_arm_tip_diameter_round_trips_and_defaults_to_zero(tmp_path):
     doc["tip_diameter_mm"] = 6.0
     (tmp_path / "arm.yaml").write_text(yaml.safe_dump(doc))
     assert load_arm(tmp_path / "arm.yaml").to_dict()["tip_diameter_mm"] == 6.0
+
+
+def test_sphere_sessions_carry_no_temperatures(sphere, tmp_path):
+    """Refused in the file (inspect) and by simulate."""
+    bad = _edited(sphere, tmp_path / "t.h5", lambda f: f.create_dataset("temperature/arm_C", data=np.full(16, 21.0)))
+    assert_refused(run("inspect", bad), "/temperature", "sphere session")
+    assert_refused(run("simulate", "-o", tmp_path / "s.h5", "--artefact", "sphere", "--sphere-diameter-mm", 25,
+                       "--sphere-center", "800,0,0", "--arm-temperature-C", "22"), "no temperatures")
