@@ -25,7 +25,7 @@ ARM_FORMAT = "ccmma-arm"
 ARM_FORMAT_VERSION = 1
 
 _TOP_KEYS = {"format", "format_version", "name", "joints", "tool_mm", "description", "assumptions",
-             "tool_cte_per_K"}
+             "tool_cte_per_K", "tip_diameter_mm"}
 _JOINT_KEYS = {"type", "name", "l", "d", "alpha", "beta", "theta", "range", "range_deg", "cte_per_K"}
 MAX_CTE_PER_K = 1e-3     # far beyond any solid (aluminium 23e-6, PTFE 1.3e-4): a typo, not a material
 
@@ -56,6 +56,7 @@ class ArmModel:
     source: str = ""
     cte_per_K: np.ndarray | None = None   # (J,) expansion of each joint's l and d; None: all 0
     tool_cte_per_K: float = 0.0           # expansion of tool_mm
+    tip_diameter_mm: float = 0.0          # ball tip diameter; 0 for a needle (sphere sessions, METROLOGY)
 
     def __post_init__(self) -> None:
         cte = np.zeros(len(self.joint_types)) if self.cte_per_K is None else self.cte_per_K
@@ -107,6 +108,8 @@ class ArmModel:
             joints.append(entry)
         out = {"format": ARM_FORMAT, "format_version": ARM_FORMAT_VERSION, "name": self.name,
                "joints": joints, "tool_mm": [float(v) for v in self.tool_mm]}
+        if self.tip_diameter_mm:
+            out["tip_diameter_mm"] = float(self.tip_diameter_mm)
         if self.description:
             out["description"] = self.description
         if self.assumptions:
@@ -223,6 +226,10 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
         raise ConfigError(f"expected three numbers [x, y, z] in mm, found {tool!r}", path=path,
                           field="tool_mm")
     tool = [_number(v, path, "tool_mm") for v in tool]
+    tip = _number(doc.get("tip_diameter_mm", 0.0), path, "tip_diameter_mm")
+    if not 0.0 <= tip <= 100.0:
+        raise ConfigError(f"expected a ball tip diameter in mm from 0 (a needle) to 100, found {tip:g}", path=path,
+                          field="tip_diameter_mm", fix="give the probe's certified ball diameter in mm, or 0")
     desc = doc.get("description", "")
     if not isinstance(desc, str):
         raise ConfigError("expected a string", path=path, field="description")
@@ -232,7 +239,7 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
     return ArmModel(name=name, joint_types=tuple(types), joint_names=tuple(names),
                     nominal=np.array(nominal), ranges=np.array(ranges), tool_mm=np.array(tool),
                     description=desc, assumptions=tuple(assumptions), source=source, cte_per_K=np.array(cte),
-                    tool_cte_per_K=_cte(doc.get("tool_cte_per_K", 0.0), path, "tool_cte_per_K"))
+                    tool_cte_per_K=_cte(doc.get("tool_cte_per_K", 0.0), path, "tool_cte_per_K"), tip_diameter_mm=tip)
 
 
 def _cte(value, path, field) -> float:

@@ -33,6 +33,9 @@ UNITS = ("mm", "rad", "deg")          # allowed per-column entries of /readings 
 ANGLE_UNITS = ("rad", "deg")          # revolute columns
 MIN_SAMPLES_PER_HOLE = 3              # per (placement, hole) actually visited
 META_KEYS = ("operator", "instrument_serial", "notes")
+ARTEFACTS = ("board", "sphere")       # root attr artefact (METROLOGY §2); board when absent
+MIN_SAMPLES_PER_SPHERE = 5            # a sphere fit has 4 unknowns; one more for its uncertainty
+MAX_SPHERE_DIAMETER_MM = 1000.0
 TRUTH_GROUP = "truth"
 
 
@@ -58,6 +61,10 @@ class Session:
     board_cte_per_K: float | None = None           # /board attr cte_per_K
     board_temperature_C: np.ndarray | None = None  # (P,) per placement index, /temperature/board_C
     arm_temperature_C: np.ndarray | None = None    # (N,) or (N, J), /temperature/arm_C
+    artefact: str = "board"         # 'board' or 'sphere' (sphere: hole/placement all 0, no board)
+    sphere_diameter_mm: float | None = None   # certified diameter of the reference sphere
+    sphere_u95_mm: float | None = None        # its certificate's expanded uncertainty (k = 2)
+    sphere_index: np.ndarray | None = None    # (N,) int64: which sphere (or position of it) per sample
 
     @property
     def n_samples(self) -> int:
@@ -312,6 +319,15 @@ def _check_shape(ds: h5py.Dataset, shape: tuple[int, ...], expected: str, path: 
                            fix="Every dataset must have one entry per sample (docs/FORMATS.md §2)")
 
 
+def _per_sample(f: h5py.File, name: str, kinds: str, expected: str, n: int, path: str) -> h5py.Dataset | None:
+    """An optional per-sample dataset (N,) of the given dtype kinds, or None when absent."""
+    ds = _dataset(f, name, path, required=False)
+    if ds is not None:
+        _check_kind(ds, kinds, expected, path)
+        _check_shape(ds, (n,), f"({n},)", path)
+    return ds
+
+
 def _check_finite(values: np.ndarray, path: str, field_name: str, what: str,
                   fix: str = "Drop or re-measure the invalid samples before calibrating") -> None:
     bad = ~np.isfinite(values)
@@ -335,6 +351,102 @@ def check_samples_per_hole(placement: np.ndarray, hole: np.ndarray, path: str, f
                            f"found {int(counts[few[0]])} for placement {p} hole {h}{more}", path=path,
                            field=field_name, fix="Too few samples per hole: probe each visited hole at least "
                            f"{MIN_SAMPLES_PER_HOLE} times in different arm poses, or drop that hole")
+
+
+def _read_readings(readings_ds, units, path: str) -> np.ndarray:
+    """The /readings values in canonical units (deg columns converted to rad), checked finite."""
+    readings = np.ascontiguousarray(readings_ds[()], dtype=np.float64)
+    _check_finite(readings, path, "/readings", "sample")
+    for j, u in enumerate(units):
+        # An encoder reading beyond one turn in a column declared rad is almost always degrees
+        # logged as radians (a 30 deg reading looks like 30 rad); nothing sensible can follow.
+        col = readings[:, j]
+        if u == "rad" and np.any(np.abs(col) > 2 * np.pi):
+            i = int(np.argmax(np.abs(col) > 2 * np.pi))
+            raise SessionError(f"column {j + 1} is declared 'rad' but holds {col[i]:g} at sample {i} "
+                               f"({int(np.sum(np.abs(col) > 2 * np.pi))} value(s) beyond 2*pi): these look like "
+                               "degrees logged as radians", path=path, field=f"/readings attr units[{j}]",
+                               fix="set this column's unit to 'deg' if the log is in degrees")
+    deg = np.array([u == "deg" for u in units], dtype=bool)
+    if deg.any():
+        readings[:, deg] = np.deg2rad(readings[:, deg])
+    return readings
+
+
+def _positive_attr(obj, key: str, path: str, field_name: str, low: float, high: float, fix: str,
+                   strict: bool = True) -> float:
+    if key not in obj.attrs:
+        raise SessionError("expected a number (mm), found nothing", path=path, field=field_name, fix=fix)
+    raw = obj.attrs[key]
+    v = _to_float(raw)
+    ok = v is not None and math.isfinite(v) and (low < v if strict else low <= v) and v <= high
+    if not ok:
+        raise SessionError(f"expected a finite number {'>' if strict else '>='} {low:g} and <= {high:g} (mm), "
+                           f"found {_found(raw)}", path=path, field=field_name, fix=fix)
+    return float(v)
+
+
+def _read_sphere_session(f: h5py.File, path: str, arm_name: str, created: str, meta: dict, readings_ds,
+                         units) -> Session:
+    """A sphere artefact session (METROLOGY §2): /sphere attrs diameter_mm, u95_mm; optional
+    /sphere_index; no board and no holes (a board's /hole, /placement or /board are refused)."""
+    n = readings_ds.shape[0]
+    fix = ("record the sphere's certificate: /sphere attrs diameter_mm and u95_mm (FORMATS.md, "
+           "'Sphere sessions (ccmma-session v1, optional fields)')")
+    for name in ("hole", "placement", "board"):
+        if name in f:
+            raise SessionError("expected no board data in a sphere session, found it", path=path,
+                               field=f"/{name}", fix="a session records one artefact: remove /hole, /placement "
+                               "and /board, or set the root attribute artefact to 'board'")
+    if "temperature" in f:
+        raise SessionError("expected no temperatures in a sphere session, found them: ccmma does not yet refer sphere "
+                           "probings to 20 °C", path=path, field="/temperature",
+                           fix="remove /temperature (a sphere of tens of mm expands by well under a micrometre per K)")
+    if "sphere" not in f or not isinstance(f["sphere"], h5py.Group):
+        raise SessionError("expected a group with attributes diameter_mm and u95_mm, found "
+                           + ("nothing" if "sphere" not in f else f"a {type(f['sphere']).__name__}"),
+                           path=path, field="/sphere", fix=fix)
+    group = f["sphere"]
+    diameter = _positive_attr(group, "diameter_mm", path, "/sphere attr diameter_mm", 0.0,
+                              MAX_SPHERE_DIAMETER_MM, fix)
+    u95 = _positive_attr(group, "u95_mm", path, "/sphere attr u95_mm", 0.0, diameter, fix, strict=False)
+    index_ds = _per_sample(f, "sphere_index", "iu", "an integer dataset (int32)", n, path)
+    time_ds = _per_sample(f, "time", "f", "a floating-point dataset (float64)", n, path)
+    readings = _read_readings(readings_ds, units, path)
+    if index_ds is not None:
+        raw = np.asarray(index_ds[()])
+        bad = (raw < 0) | (raw > MAX_INDEX)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise SessionError(f"expected sphere indices from 0 to {MAX_INDEX}, found {int(raw[i])} at sample {i}",
+                               path=path, field="/sphere_index", fix="number the spheres (or positions) 0, 1, 2, ...")
+        index = raw.astype(np.int64)
+    else:
+        index = np.zeros(n, dtype=np.int64)
+    ids, counts = np.unique(index, return_counts=True)
+    if counts.min() < MIN_SAMPLES_PER_SPHERE:
+        k = int(np.argmin(counts))
+        raise SessionError(f"expected at least {MIN_SAMPLES_PER_SPHERE} probings per sphere, found "
+                           f"{int(counts[k])} for sphere {int(ids[k])}", path=path, field="/sphere_index",
+                           fix="a sphere fit has four unknowns: probe each sphere at least "
+                               f"{MIN_SAMPLES_PER_SPHERE} times (ISO 10360-12 uses 25) spread over its surface")
+    time_s = None
+    if time_ds is not None:
+        time_s = np.ascontiguousarray(time_ds[()], dtype=np.float64)
+        _check_finite(time_s, path, "/time", "time", fix="Repair the time stamps, or remove /time (it is optional)")
+    return Session(arm_name=arm_name, readings=readings, hole=np.zeros(n, np.int64), placement=np.zeros(n, np.int64),
+                   pitch_mm=0.0, n_holes=0, board_positions_mm=np.zeros((0, 3)), units=tuple(units),
+                   created=created, time_s=time_s, meta=meta, has_truth=f"/{TRUTH_GROUP}" in f, source=path,
+                   artefact="sphere", sphere_diameter_mm=diameter, sphere_u95_mm=u95, sphere_index=index)
+
+
+def require_board(session: Session, command: str = "calibrate") -> None:
+    """Refuse a sphere session where a board session (holes) is needed."""
+    if session.artefact != "board":
+        raise SessionError(f"expected a board session (probings in holes), found a {session.artefact} artefact "
+                           f"session: {command} needs hole positions", path=session.source, field="/ attr artefact",
+                           fix=f"give {command} a board session; sphere sessions are for 'ccmma accept' (P_SIZE, "
+                               "P_FORM) and 'ccmma measure'")
 
 
 def read_session(path: str | os.PathLike) -> Session:
@@ -391,6 +503,11 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
                            ("no arm attribute" if arm_name is None else "an empty string"), path=path,
                            field="/ attr arm", fix="Set the root attribute 'arm' to the arm config's name")
     created = _optional_str_attr(f, "created", path, "/ attr created") or ""
+    artefact = _optional_str_attr(f, "artefact", path, "/ attr artefact") or "board"
+    if artefact not in ARTEFACTS:
+        raise SessionError(f"expected one of {', '.join(ARTEFACTS)}, found {artefact!r}", path=path,
+                           field="/ attr artefact", fix="a session records a board (holes) or a reference "
+                           "sphere; remove the attribute for a board session")
     meta = {}
     for key in META_KEYS:
         value = _optional_str_attr(f, key, path, f"/ attr {key}")
@@ -424,17 +541,14 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
                                path=path, field=units_field,
                                fix="Use mm for prismatic and rad or deg for revolute joints")
 
+    if artefact == "sphere":
+        return _read_sphere_session(f, path, arm_name, created, meta, readings_ds, units)
+
     hole_ds = _dataset(f, "hole", path, required=True)
     _check_kind(hole_ds, "iu", "an integer dataset (int32)", path)
     _check_shape(hole_ds, (n,), f"({n},)", path)
-    placement_ds = _dataset(f, "placement", path, required=False)
-    if placement_ds is not None:
-        _check_kind(placement_ds, "iu", "an integer dataset (int32)", path)
-        _check_shape(placement_ds, (n,), f"({n},)", path)
-    time_ds = _dataset(f, "time", path, required=False)
-    if time_ds is not None:
-        _check_kind(time_ds, "f", "a floating-point dataset (float64)", path)
-        _check_shape(time_ds, (n,), f"({n},)", path)
+    placement_ds = _per_sample(f, "placement", "iu", "an integer dataset (int32)", n, path)
+    time_ds = _per_sample(f, "time", "f", "a floating-point dataset (float64)", n, path)
 
     if "board" not in f:
         raise SessionError("expected a group with attributes pitch_mm and n_holes, found nothing", path=path,
@@ -470,21 +584,7 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
         _check_shape(positions_ds, (n_holes, 3), f"(n_holes, 3) = ({n_holes}, 3)", path)
 
     # --- values -----------------------------------------------------------------------------
-    readings = np.ascontiguousarray(readings_ds[()], dtype=np.float64)
-    _check_finite(readings, path, "/readings", "sample")
-    for j, u in enumerate(units):
-        # An encoder reading beyond one turn in a column declared rad is almost always degrees
-        # logged as radians (a 30 deg reading looks like 30 rad); nothing sensible can follow.
-        col = readings[:, j]
-        if u == "rad" and np.any(np.abs(col) > 2 * np.pi):
-            i = int(np.argmax(np.abs(col) > 2 * np.pi))
-            raise SessionError(f"column {j + 1} is declared 'rad' but holds {col[i]:g} at sample {i} "
-                               f"({int(np.sum(np.abs(col) > 2 * np.pi))} value(s) beyond 2*pi): these look like "
-                               "degrees logged as radians", path=path, field=f"/readings attr units[{j}]",
-                               fix="set this column's unit to 'deg' if the log is in degrees")
-    deg = np.array([u == "deg" for u in units], dtype=bool)
-    if deg.any():
-        readings[:, deg] = np.deg2rad(readings[:, deg])
+    readings = _read_readings(readings_ds, units, path)
 
     raw_hole = np.asarray(hole_ds[()])
     bad = (raw_hole < 0) | (raw_hole >= n_holes)   # compared before any cast: a uint64 cannot wrap
@@ -732,7 +832,20 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
                                path=target, field="/time")
     n_holes = int(session.n_holes)
     pitch_mm = float(session.pitch_mm)
-    if n_holes < 2 or not math.isfinite(pitch_mm) or pitch_mm <= 0:
+    sphere = session.artefact == "sphere"
+    if session.artefact not in ARTEFACTS:
+        raise SessionError(f"expected one of {ARTEFACTS}, found {session.artefact!r}", path=target,
+                           field="/ attr artefact")
+    sphere_index = None
+    if sphere:
+        d, u = session.sphere_diameter_mm, session.sphere_u95_mm
+        if not (d is not None and math.isfinite(d) and 0 < d <= MAX_SPHERE_DIAMETER_MM
+                and u is not None and math.isfinite(u) and 0 <= u <= d):
+            raise SessionError(f"expected a diameter in (0, {MAX_SPHERE_DIAMETER_MM:g}] mm and 0 <= u95 <= diameter, "
+                               f"found {d!r} and {u!r}", path=target, field="/sphere")
+        sphere_index = _index_array(session.sphere_index if session.sphere_index is not None
+                                    else np.zeros(n, np.int64), n, target, "/sphere_index")
+    elif n_holes < 2 or not math.isfinite(pitch_mm) or pitch_mm <= 0:
         raise SessionError(f"expected n_holes >= 2 and pitch_mm > 0, found {n_holes} and {pitch_mm}",
                            path=target, field="/board")
     positions = None
@@ -769,20 +882,27 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
             ds = f.create_dataset("readings", data=out, dtype=np.float64)
             width = max(len(u) for u in out_units)
             ds.attrs.create("units", np.array([u.encode() for u in out_units], dtype=f"S{width}"))
-            f.create_dataset("hole", data=hole, dtype=np.int32)
-            f.create_dataset("placement", data=placement, dtype=np.int32)
             if time_s is not None:
                 f.create_dataset("time", data=time_s, dtype=np.float64)
-            board = f.create_group("board")
-            board.attrs["pitch_mm"] = np.float64(pitch_mm)
-            board.attrs["n_holes"] = np.int64(n_holes)
-            if session.board_cte_per_K is not None:
-                board.attrs["cte_per_K"] = np.float64(session.board_cte_per_K)
-            for name, values in (("board_C", session.board_temperature_C), ("arm_C", session.arm_temperature_C)):
-                if values is not None:
-                    f.create_dataset(f"temperature/{name}", data=np.asarray(values, dtype=np.float64))
-            if positions is not None:
-                board.create_dataset("positions_mm", data=positions, dtype=np.float64)
+            if sphere:
+                _str_attr(f, "artefact", "sphere")
+                group = f.create_group("sphere")
+                group.attrs["diameter_mm"] = np.float64(session.sphere_diameter_mm)
+                group.attrs["u95_mm"] = np.float64(session.sphere_u95_mm)
+                f.create_dataset("sphere_index", data=sphere_index, dtype=np.int32)
+            else:
+                f.create_dataset("hole", data=hole, dtype=np.int32)
+                f.create_dataset("placement", data=placement, dtype=np.int32)
+                board = f.create_group("board")
+                board.attrs["pitch_mm"] = np.float64(pitch_mm)
+                board.attrs["n_holes"] = np.int64(n_holes)
+                if session.board_cte_per_K is not None:
+                    board.attrs["cte_per_K"] = np.float64(session.board_cte_per_K)
+                for name, values in (("board_C", session.board_temperature_C), ("arm_C", session.arm_temperature_C)):
+                    if values is not None:
+                        f.create_dataset(f"temperature/{name}", data=np.asarray(values, dtype=np.float64))
+                if positions is not None:
+                    board.create_dataset("positions_mm", data=positions, dtype=np.float64)
             if truth_errors is not None:
                 group = f.create_group(TRUTH_GROUP)
                 group.create_dataset("errors", data=truth_errors, dtype=np.float64)
@@ -838,7 +958,13 @@ def describe_session(session: Session, arm=None) -> dict:
             entry["min_deg"] = float(np.rad2deg(col.min()))
             entry["max_deg"] = float(np.rad2deg(col.max()))
         joint_ranges.append(entry)
+    if session.artefact == "sphere":
+        ids, counts = np.unique(session.sphere_index, return_counts=True)
+        placements = []
+        sphere_info = {"diameter_mm": float(session.sphere_diameter_mm), "u95_mm": float(session.sphere_u95_mm),
+                       "spheres": [{"sphere": int(i), "n_samples": int(c)} for i, c in zip(ids, counts, strict=True)]}
     out = {"file": session.source, "arm": session.arm_name, "created": session.created,
+           "artefact": session.artefact,
            "n_samples": session.n_samples, "n_joints": n_joints, "units": list(session.units),
            "n_holes": int(session.n_holes), "pitch_mm": float(session.pitch_mm),
            "board_positions_certified": bool(session.board_positions_certified),
@@ -848,6 +974,8 @@ def describe_session(session: Session, arm=None) -> dict:
            "board_cte_per_K": session.board_cte_per_K,
            "arm_temperature": None if session.arm_temperature_C is None else
            ("per sample" if session.arm_temperature_C.ndim == 1 else "per sample and joint")}
+    if session.artefact == "sphere":
+        out["sphere"] = sphere_info
     if session.time_s is not None and session.time_s.size:
         t0, t1 = float(session.time_s.min()), float(session.time_s.max())
         out["time_s"] = {"start": t0, "end": t1, "span": t1 - t0}
