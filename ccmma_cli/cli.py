@@ -795,6 +795,10 @@ def _render_probe(doc: dict) -> None:
     out.print(t)
     for name in pr["fixed"]:
         out.print(f"{name} not identified: {pr['fixed_reasons'][name]}")
+    if "tip" in pr:
+        tip = pr["tip"]
+        out.print(f"effective tip diameter {tip['tip_diameter_mm']:.4f} mm ± {tip['tip_diameter_uncertainty_mm']:.4f} "
+                  f"(1 sigma) from {len(tip['spheres'])} sphere(s)")
     t = Table(title="single-point articulation L_DIA = 2 max |p - c| per hole, mm")
     for c in ("session", "placement", "hole", "samples", "before", "after"):
         t.add_column(c, justify="left" if c == "session" else "right")
@@ -811,6 +815,8 @@ def probe(
                                                         "enough; more holes add the board's distances).")],
     output: Annotated[str, typer.Option("-o", "--output", help="Output NAME: writes NAME.yaml and NAME.h5, the "
                                         "calibration with the new probe.")],
+    sphere: Annotated[Path | None, typer.Option(help="A sphere session probed with the new probe: its effective "
+                                                     "tip diameter.")] = None,
     config: Annotated[str | None, typer.Option(help="Optimizer config (its identifiability tolerance).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the new calibration document as JSON.")] = False,
     force: Annotated[bool, typer.Option(help="Overwrite a previous output.")] = False,
@@ -826,15 +832,20 @@ def probe(
         from ccmma_cli.settings import load_optimizer
         from ccmma_cli.verify import check_arm
         yaml_path, h5_path = output_paths(output, default=Path(calibration).stem + ".probe")
-        inputs = [*output_paths(Path(calibration).with_suffix("")), *sessions]
+        inputs = [*output_paths(Path(calibration).with_suffix("")), *sessions, sphere]
         guard([(yaml_path, CALIBRATION_KIND), (h5_path, CALIBRATION_KIND)], inputs, force)
         cal = read_calibration(calibration)
         loaded = [read_session(p) for p in sessions]
         for s in loaded:
             require_board(s, "probe")
             check_arm(cal, s)
+        ball = None if sphere is None else read_session(sphere)
+        if ball is not None:
+            check_arm(cal, ball)
         fit = pq.qualify_sessions(cal.arm, cal.errors, loaded, load_optimizer(config).tolerance)
         probe_doc = pq.probe_document(fit, cal.arm.tool_mm, str(calibration), session_sha256(calibration), loaded)
+        if ball is not None:
+            probe_doc["tip"] = pq.tip_diameter(dataclasses.replace(cal.arm, tool_mm=fit.tool_mm), cal.errors, ball)
         yaml_path, h5_path, doc = write_probe_calibration(yaml_path, cal, probe_doc, force=force, inputs=inputs)
         if as_json:
             _print_json(doc)

@@ -211,3 +211,34 @@ def probe_document(fit: ProbeFit, previous_tool_mm, calibration_path: str, calib
         "sessions": [{"path": str(Path(s.source).resolve()), "sha256": s.sha256, "samples": s.n_samples}
                      for s in sessions],
     }
+
+
+def tip_diameter(arm: ArmModel, errors: np.ndarray, sphere_session) -> dict:
+    """The probe's effective tip diameter from a sphere session probed with it: the fitted sphere
+    through the tip centres has radius R + r, so d = 2 R_fit - D_certified, per sphere and combined
+    (weighted by the inverse variances; u from the fit's scatter and the certificate's u95 / 2)."""
+    from ccmma_cli.artefact import fit_sphere
+    if getattr(sphere_session, "artefact", "board") != "sphere":
+        raise CalibrationError("--sphere needs a sphere artefact session (root attribute artefact = sphere)",
+                               path=sphere_session.source, field="/ attr artefact",
+                               fix="give a session of probings of a reference sphere")
+    tips = positions_population(arm, sphere_session.readings, np.asarray(errors)[None])[0]
+    rows = []
+    for k in np.unique(sphere_session.sphere_index):
+        fit = fit_sphere(tips[sphere_session.sphere_index == k])
+        u = float(np.hypot(2.0 * fit.u_radius_mm, sphere_session.sphere_u95_mm / 2.0))
+        rows.append({"sphere": int(k), "points": int(fit.n_points),
+                     "tip_diameter_mm": float(2.0 * fit.radius_mm - sphere_session.sphere_diameter_mm),
+                     "u_mm": u, "form_mm": fit.form_mm})
+    w = np.array([1.0 / max(r["u_mm"], 1e-12) ** 2 for r in rows])
+    d = float(np.sum(w * np.array([r["tip_diameter_mm"] for r in rows])) / np.sum(w))
+    # the certificate's part is common to every sphere of one session: it does not average down
+    u_cert = sphere_session.sphere_u95_mm / 2.0
+    u_fit = [float(np.sqrt(max(r["u_mm"] ** 2 - u_cert ** 2, 0.0))) for r in rows]
+    u = float(np.hypot(1.0 / np.sqrt(np.sum([1.0 / max(v, 1e-12) ** 2 for v in u_fit])), u_cert))
+    if d < 0:
+        raise CalibrationError(f"the sphere session gives a negative tip diameter ({d:.4f} mm)",
+                               path=sphere_session.source, field="/sphere attr diameter_mm",
+                               fix="check the sphere's certified diameter and that it was probed with this probe")
+    return {"tip_diameter_mm": d, "tip_diameter_uncertainty_mm": u, "spheres": rows,
+            "session": {"path": sphere_session.source, "sha256": sphere_session.sha256}}

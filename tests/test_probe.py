@@ -192,3 +192,30 @@ def test_six_axis_held_out_board_session_at_the_floor(six_axis):
     floor = np.mean([np.linalg.norm(p[i] - p[(s.hole == s.hole[i])].mean(axis=0)) for i in range(s.n_samples)])
     print(f"held-out position mean {got:.5f} mm, floor (true arm and probe) {floor:.5f} mm")
     assert got <= 1.05 * floor
+
+
+def test_sphere_gives_the_effective_tip_diameter(paper_cal, tmp_path):
+    """probe --sphere: a 6 mm ball probed on two 25 mm spheres; the calibration said 0 (a needle)."""
+    d = paper_cal
+    doc = yaml.safe_load((ROOT / "configs" / "ccmma-4dof.yaml").read_text())
+    doc["tip_diameter_mm"] = 6.0
+    (tmp_path / "ball.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    r = run("simulate", "--arm", tmp_path / "ball.yaml", "--tool-mm", "20,5,0", "--artefact", "sphere",
+            "--sphere-diameter-mm", 25, "--sphere-center", "800,0,0", "--sphere-center", "500,500,200",
+            "--points-per-sphere", 25, "--seed", 31, "-o", tmp_path / "ball.h5", "-q")
+    assert r.exit_code == 0, r.output
+    r = run("simulate", "--tool-mm", "20,5,0", "--holes", 4, "--poses-per-hole", 30, "--seed", 32, "-o",
+            tmp_path / "p.h5", "-q")
+    assert r.exit_code == 0, r.output
+    r = run("probe", d / "C.yaml", tmp_path / "p.h5", "--sphere", tmp_path / "ball.h5", "-o", tmp_path / "B", "--json")
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    tip = out["probe"]["tip"]
+    print(f"\ntip diameter {tip['tip_diameter_mm']:.4f} +- {tip['tip_diameter_uncertainty_mm']:.4f} mm (truth 6)")
+    # the stated u counts the fit's scatter and the certificate, not the arm calibration's own error at the
+    # sphere's poses (measured here: 5.959 +- 0.013 mm, 3.2 u); the bound is the arm's L_DIA floor, 0.05 mm
+    assert abs(tip["tip_diameter_mm"] - 6.0) <= 0.05
+    assert out["arm_config"]["tip_diameter_mm"] == tip["tip_diameter_mm"]
+    # a board session is no sphere session
+    assert_refused(run("probe", d / "C.yaml", tmp_path / "p.h5", "--sphere", tmp_path / "p.h5", "-o",
+                       tmp_path / "B2"), "sphere")
