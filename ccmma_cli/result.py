@@ -327,6 +327,8 @@ def write_probe_calibration(name: str | os.PathLike, base: CalibrationModel, pro
     doc = copy.deepcopy(base.document)
     doc.pop("run", None)
     doc["arm_config"]["tool_mm"] = [float(v) for v in probe_doc["tool_mm"]]
+    if "tip" in probe_doc:
+        doc["arm_config"]["tip_diameter_mm"] = float(probe_doc["tip"]["tip_diameter_mm"])
     doc["probe"] = plain(probe_doc)
     import numba
     doc["run"] = plain({"created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
