@@ -36,11 +36,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import sys
 import time
 
 import numpy as np
 
 from benchmarks.common import TABLE2_SESSION, spread, table, target
+from benchmarks.floor import THETA_OFFSETS, Problem
 from ccmma_cli import identify
 from ccmma_cli.arm import PAPER_TABLE2, load_arm
 from ccmma_cli.gsaa import Gsaa
@@ -72,22 +75,10 @@ QUICK_PROBLEMS = ("4axis-default", "4axis-zeros-2p", "6axis-2p")
 
 
 @dataclasses.dataclass
-class Instance:
-    problem: str
-    seed: int
-    objective: Objective
-    config: object
-    free: np.ndarray
-    half: np.ndarray
-    F_star: float
-    target: float
-    F_nominal: float
-    true_over_half: np.ndarray
+class Instance(Problem):
+    """A problem of the floor section's kind (population(), residuals()) drawn from a seed."""
 
-    def population(self, x: np.ndarray) -> np.ndarray:
-        pop = np.zeros((x.shape[0], self.objective.n_params))
-        pop[:, self.free] = x
-        return self.objective.evaluate(pop)
+    seed: int = 0
 
     def full(self, x: np.ndarray) -> np.ndarray:
         e = np.zeros(self.objective.n_params)
@@ -102,7 +93,6 @@ def make_instance(problem: str, seed: int) -> Instance:
     if problem == "4axis-default":
         session, errors = read_session(TABLE2_SESSION), read_truth(TABLE2_SESSION).errors
     elif problem == "4axis-wide":
-        from benchmarks.floor import THETA_OFFSETS
         errors = PAPER_TABLE2.copy()
         errors[:, 4] += THETA_OFFSETS
         session, _ = simulate_session(arm, errors, [Placement(700, -450, 0, 90)], poses_per_hole=50, seed=21)
@@ -129,8 +119,9 @@ def make_instance(problem: str, seed: int) -> Instance:
     F_true = float(objective.evaluate(start[None, :])[0])
     F_star = min(pol.fun, F_true)
     F0 = float(objective.evaluate(np.zeros((1, n)))[0])
-    return Instance(problem=problem, seed=seed, objective=objective, config=config, free=free, half=half,
-                    F_star=F_star, target=FLOOR_FACTOR * F_star, F_nominal=F0, true_over_half=truth[free] / half)
+    return Instance(name=problem, objective=objective, config=config, free=free, half=half, F_star=F_star,
+                    target=FLOOR_FACTOR * F_star, F_nominal=F0, identified=ident.identified,
+                    truth_in_box=[float(v) for v in truth[free] / half], seed=seed)
 
 
 class Counter:
@@ -288,10 +279,13 @@ def run(quick: bool, problems=None, seed_sets=None, solvers=SOLVERS, budget=None
                 inst = make_instance(name, seed)
                 inst_info.append({"seed": seed, "F_star": inst.F_star, "F_nominal": inst.F_nominal,
                                   "n_free": int(inst.free.size),
-                                  "max_true_over_half": float(np.max(np.abs(inst.true_over_half)))})
+                                  "max_true_over_half": float(np.max(np.abs(inst.truth_in_box)))})
                 for k, r in run_instance(inst, budget, solvers).items():
                     r["seed"] = seed
                     per[k].append(r)
+                print(f"   suite: {name} seed {seed}: " + ", ".join(
+                    f"{k} {'ok' if v[-1]['reached'] else 'no'} {v[-1]['evaluations_to_floor'] or v[-1]['evaluations']}"
+                    for k, v in per.items()), file=sys.stderr, flush=True)
             entry["sets"][set_name] = {"instances": inst_info, "summary": {k: summarise(v) for k, v in per.items()},
                                        "runs": per}
         entry["n_free"] = entry["sets"][next(iter(seed_sets))]["instances"][0]["n_free"]
@@ -350,10 +344,46 @@ def render(res: dict) -> str:
     return "\n".join(out)
 
 
+def markdown(res: dict, set_name: str = "unseen") -> str:
+    """The README's table: per problem, reached / seeds and median evaluations to the floor (or the
+    median F/F* of the failures) per solver, and the median wall time of the two pipelines."""
+    def cell(m, wall=False):
+        head = f"{m['reached']}/{m['seeds']}"
+        if m["reached"]:
+            v = m["wall_s"]["median"] if wall else m["evaluations_to_floor"]["median"]
+            head += f", {v * 1e3:.0f} ms" if wall else f", {v:,.0f}"
+        if m["reached"] < m["seeds"]:
+            head += f" (failures {m['failed_best_over_floor']['median']:.3g}× F*)"
+        return head
+
+    cols = [("gsaa", False), ("cma", False), ("de", False), ("gsaa+lm", True), ("de+lm", True), ("lm", False),
+            ("multistart", False)]
+    head = ["problem", "n free", "GSAA alone", "CMA-ES (IPOP)", "scipy DE", "GSAA + LM (wall)", "DE + LM (wall)",
+            "LM from nominal", "multistart LM"]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, entry in res["problems"].items():
+        sm = entry["sets"][set_name]["summary"]
+        out.append("| " + " | ".join([name, str(entry["n_free"])] + [cell(sm[k], w) if k in sm else "-"
+                                                                       for k, w in cols]) + " |")
+    return "\n".join(out)
+
+
+def merge(parts: list[dict]) -> dict:
+    """One result from runs of disjoint problem groups (run side by side to share a loaded machine);
+    targets recomputed on the merged problems."""
+    out = {"floor_factor": FLOOR_FACTOR, "budget": parts[0]["budget"], "problems": {},
+           "merged_from_parallel_runs": len(parts)}
+    for part in parts:
+        out["problems"].update(part["problems"])
+    sets = next(iter(out["problems"].values()))["sets"]
+    solvers = tuple(next(iter(sets.values()))["summary"])
+    out["targets"] = _targets(out, "unseen" if "unseen" in sets else next(iter(sets)), solvers)
+    return out
+
+
 if __name__ == "__main__":
     import argparse
     import json
-    import sys
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--problems", default=",".join(PROBLEMS))
@@ -361,9 +391,27 @@ if __name__ == "__main__":
     ap.add_argument("--solvers", default=",".join(SOLVERS))
     ap.add_argument("--budget", type=int, default=200_000)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--merge", default=None, help="comma-separated JSON files of this script to merge ...")
+    ap.add_argument("--into", default=None, help="... into this results.json, as its 'suite' section")
     a = ap.parse_args()
+    if a.merge:
+        res = merge([json.loads(open(f).read()) for f in a.merge.split(",")])
+        print(render(res))
+        print(markdown(res))
+        if a.into:
+            with open(a.into) as f:
+                doc = json.load(f)
+            res["section_cpu"] = {"other_processes_cores": None, "loadavg_at_merge": list(os.getloadavg()),
+                                  "note": "run with `python -m benchmarks.suite`, problem groups side by side"}
+            doc["suite"] = res
+            doc["targets"] = [t for t in doc.get("targets", []) if t.get("section") != "suite"]
+            doc["targets"] += [{"section": "suite", "name": k, **v} for k, v in res["targets"].items()]
+            with open(a.into, "w") as f:
+                f.write(json.dumps(doc, indent=2, default=float) + "\n")
+        sys.exit(0)
     lo, hi = (int(v) for v in a.seeds.split("-"))
-    res = run(False, problems=a.problems.split(","), seed_sets={"seeds": tuple(range(lo, hi + 1))},
+    set_name = "unseen" if lo >= UNSEEN_SEEDS[0] else "tuning" if hi <= TUNING_SEEDS[-1] else "seeds"
+    res = run(False, problems=a.problems.split(","), seed_sets={set_name: tuple(range(lo, hi + 1))},
               solvers=tuple(a.solvers.split(",")), budget=a.budget)
     print(render(res))
     for k, v in res["targets"].items():

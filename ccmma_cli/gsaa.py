@@ -64,6 +64,7 @@ class GsaaSettings:
     stop_per_dimension: float = 30.0
     stop_tolx: float = 1.0e-12
     stop_spread: float = 1.0
+    stop_rtol_median: float = 0.01
     confirm_rtol: float = 1.0e-3
 
 
@@ -266,6 +267,7 @@ class Gsaa:
         b = int(np.argmin(self.F))
         self.run_best_u, self.run_best_F = self.u[b].copy(), float(self.F[b])
         self.run_hist = [self.run_best_F]
+        self.run_median_hist = []
         self.child_median = float(np.median(self.F))
         self._update_best(self.run_best_u, self.run_best_F)
 
@@ -286,6 +288,12 @@ class Gsaa:
             return f"best improved by less than {s.stop_rtol:g} (relative) over {k} generations"
         if len(h) > 4 * k and h[-1 - 4 * k] - h[-1] <= s.stop_rtol * abs(h[-1 - 4 * k]):
             return f"best improved by less than {s.stop_rtol:g} (relative) over {4 * k} generations"
+        med = self.run_median_hist
+        if len(med) > 4 * k + 10:
+            old, new = float(np.median(med[-4 * k - 10:-4 * k])), float(np.median(med[-10:]))
+            if new > (1.0 - s.stop_rtol_median) * old:
+                return (f"the median child improved by less than {s.stop_rtol_median:g} (relative) over "
+                        f"{4 * k} generations")
         if self.sigma * float(self.D.max()) < s.stop_tolx:
             return f"step below {s.stop_tolx:g} of the box"
         return None
@@ -358,6 +366,7 @@ class Gsaa:
         self.nit += 1
         self.run_gen += 1
         self.run_hist.append(self.run_best_F)
+        self.run_median_hist.append(self.child_median)
         self._record()
         reason = self._run_over()
         if reason is not None:

@@ -24,6 +24,7 @@ gsaa:                    # derivative-free genetic simulated annealing; docs/DES
   stop_generations: 10    # ... this many generations + stop_per_dimension * n / population,
   stop_per_dimension: 30.0
   stop_spread: 1.0        # ... and the median child is within (1 + this) times the best,
+  stop_rtol_median: 0.01  # ... or when the median child improved by less than this over 4 times as many,
   stop_tolx: 1.0e-12      # ... or when the step is below this fraction of the box
   confirm_rtol: 1.0e-3    # the search ends when a run ends within this fraction of the best earlier run
 polish:
