@@ -374,7 +374,19 @@ def merge(parts: list[dict]) -> dict:
     out = {"floor_factor": FLOOR_FACTOR, "budget": parts[0]["budget"], "problems": {},
            "merged_from_parallel_runs": len(parts)}
     for part in parts:
-        out["problems"].update(part["problems"])
+        for name, entry in part["problems"].items():
+            into = out["problems"].setdefault(name, {"sets": {}, "n_free": entry["n_free"]})
+            for set_name, st in entry["sets"].items():
+                dst = into["sets"].setdefault(set_name, {"instances": [], "runs": {k: [] for k in st["runs"]}})
+                dst["instances"] += st["instances"]
+                for k, v in st["runs"].items():
+                    dst["runs"][k] += v
+    for entry in out["problems"].values():
+        for st in entry["sets"].values():
+            order = np.argsort([i["seed"] for i in st["instances"]], kind="stable")
+            st["instances"] = [st["instances"][i] for i in order]
+            st["runs"] = {k: sorted(v, key=lambda r: r["seed"]) for k, v in st["runs"].items()}
+            st["summary"] = {k: summarise(v) for k, v in st["runs"].items()}
     sets = next(iter(out["problems"].values()))["sets"]
     solvers = tuple(next(iter(sets.values()))["summary"])
     out["targets"] = _targets(out, "unseen" if "unseen" in sets else next(iter(sets)), solvers)
