@@ -46,7 +46,7 @@ from benchmarks.common import TABLE2_SESSION, spread, table, target
 from benchmarks.floor import THETA_OFFSETS, Problem
 from ccmma_cli import identify
 from ccmma_cli.arm import PAPER_TABLE2, load_arm
-from ccmma_cli.gsaa import Gsaa
+from ccmma_cli.gsaa import Gsaa, GsaaSettings
 from ccmma_cli.objective import Objective
 from ccmma_cli.polish import polish
 from ccmma_cli.session import read_session, read_truth
@@ -244,7 +244,12 @@ def run_multistart(inst: Instance, seed: int, starts: int = 30) -> dict:
     return cnt.result(starts=k + 1)
 
 
+GSAA_OVERRIDES: dict = {}   # `--set key=value,...`: GSAA settings to try (tuning), applied to every instance
+
+
 def run_instance(inst: Instance, budget: int, solvers=SOLVERS) -> dict:
+    if GSAA_OVERRIDES:
+        inst.config = dataclasses.replace(inst.config, gsaa=dataclasses.replace(inst.config.gsaa, **GSAA_OVERRIDES))
     inst.population(np.zeros((2, inst.free.size)))   # warm the kernel
     s = inst.seed
     fns = {"gsaa": lambda: run_gsaa(inst, s, False), "gsaa+lm": lambda: run_gsaa(inst, s, True),
@@ -403,6 +408,7 @@ if __name__ == "__main__":
     ap.add_argument("--solvers", default=",".join(SOLVERS))
     ap.add_argument("--budget", type=int, default=200_000)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--set", default="", help="GSAA settings to override, e.g. population=4,crossover_floor=1.0")
     ap.add_argument("--merge", default=None, help="comma-separated JSON files of this script to merge ...")
     ap.add_argument("--into", default=None, help="... into this results.json, as its 'suite' section")
     a = ap.parse_args()
@@ -421,6 +427,10 @@ if __name__ == "__main__":
             with open(a.into, "w") as f:
                 f.write(json.dumps(doc, indent=2, default=float) + "\n")
         sys.exit(0)
+    for item in filter(None, a.set.split(",")):
+        key, value = item.split("=")
+        GSAA_OVERRIDES[key] = type(getattr(GsaaSettings(), key))(float(value) if "." in value or "e" in value
+                                                                 else int(value))
     lo, hi = (int(v) for v in a.seeds.split("-"))
     set_name = "unseen" if lo >= UNSEEN_SEEDS[0] else "tuning" if hi <= TUNING_SEEDS[-1] else "seeds"
     res = run(False, problems=a.problems.split(","), seed_sets={set_name: tuple(range(lo, hi + 1))},
