@@ -71,7 +71,7 @@ PROBLEMS = {
     "6axis-3p": ("aacmm-6axis", None, P_6, 15, False),
     "7axis-3p": ("aacmm-7axis", None, P_6, 15, False),
 }
-QUICK_PROBLEMS = ("4axis-default", "4axis-zeros-2p", "6axis-2p")
+QUICK_PROBLEMS = ("4axis-default", "4axis-zeros-2p")
 
 
 @dataclasses.dataclass
@@ -272,7 +272,7 @@ def summarise(runs: list[dict]) -> dict:
 def run(quick: bool, problems=None, seed_sets=None, solvers=SOLVERS, budget=None) -> dict:
     budget = budget or (50_000 if quick else 200_000)
     problems = problems or (QUICK_PROBLEMS if quick else tuple(PROBLEMS))
-    seed_sets = seed_sets or ({"unseen": UNSEEN_SEEDS[:3]} if quick else {"tuning": TUNING_SEEDS,
+    seed_sets = seed_sets or ({"unseen": UNSEEN_SEEDS[:2]} if quick else {"tuning": TUNING_SEEDS,
                                                                           "unseen": UNSEEN_SEEDS})
     out = {"floor_factor": FLOOR_FACTOR, "budget": budget, "problems": {}}
     for name in problems:
