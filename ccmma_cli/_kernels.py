@@ -210,3 +210,205 @@ def objective_population(trig_t, jtype, nominal, errors, tool, group_start, pair
             ell = np.sqrt(dx * dx + dy * dy + dz * dz) - pair_dist_mm[k]
             F += pair_weight[k] * ell * ell
         out[i] = F
+
+
+# ---------------------------------------------------------------------------------------------
+# Blocked Jacobian accumulation (rank analysis, polish, uncertainty).
+#
+# The samples (sorted by group) are cut into fixed "pieces": consecutive samples of one group,
+# at most PIECE of them (objective.py). The piece partition depends on the design only, never on
+# the thread count. Each parallel iteration handles one piece and writes its own slot; the
+# final reduction over pieces runs sequentially in piece order (`qr_reduce`, and the group
+# sums in objective.py), so the result is the same bit for bit on any number of threads.
+# These kernels are strict IEEE (no fastmath): their differences of positions are central
+# differences with steps of 1e-3 mm / 1e-6 rad, where a reordered sum would show.
+
+
+@njit(cache=True)
+def population_constants(nominal, errors, out):
+    """errors (P, 5J) -> out (P, J, 12): the constant transforms C_j of every individual."""
+    for i in range(errors.shape[0]):
+        _joint_constants(nominal, errors[i], out[i])
+
+
+@njit(cache=True)
+def _chain_block(trig_t, jtype, C, tool, b, nb, xs, ys, zs):
+    """Probe positions of sorted samples b .. b+nb-1 for one individual's constants C into
+    xs/ys/zs[:nb], joint by joint (the arithmetic of `_probe`, in the same order)."""
+    J = jtype.shape[0]
+    for k in range(nb):
+        xs[k] = tool[0]
+        ys[k] = tool[1]
+        zs[k] = tool[2]
+    for j in range(J - 1, -1, -1):
+        c0 = C[j, 0]
+        c1 = C[j, 1]
+        c2 = C[j, 2]
+        c3 = C[j, 3]
+        c4 = C[j, 4]
+        c5 = C[j, 5]
+        c6 = C[j, 6]
+        c7 = C[j, 7]
+        c8 = C[j, 8]
+        t0 = C[j, 9]
+        t1 = C[j, 10]
+        t2 = C[j, 11]
+        cq = trig_t[j, 0]
+        if jtype[j] == REVOLUTE:
+            sq = trig_t[j, 1]
+            for k in range(nb):
+                x = xs[k]
+                y = ys[k]
+                z = zs[k]
+                nx = c0 * x + c1 * y + c2 * z + t0
+                ny = c3 * x + c4 * y + c5 * z + t1
+                nz = c6 * x + c7 * y + c8 * z + t2
+                c = cq[b + k]
+                s = sq[b + k]
+                xs[k] = c * nx - s * ny
+                ys[k] = s * nx + c * ny
+                zs[k] = nz
+        else:
+            for k in range(nb):
+                x = xs[k]
+                y = ys[k]
+                z = zs[k]
+                xs[k] = c0 * x + c1 * y + c2 * z + t0
+                ys[k] = c3 * x + c4 * y + c5 * z + t1
+                zs[k] = c6 * x + c7 * y + c8 * z + t2 + cq[b + k]
+
+
+@njit(cache=True, parallel=True)
+def piece_sums(trig_t, jtype, consts, tool, piece_start, block, out):
+    """Sums of the probe positions over the samples of every piece, for every individual.
+
+    trig_t (J, 2, N) sorted by group; consts (P, J, 12); piece_start (NP+1,); block (B,) gives
+    the sample block length only; out (NP, P, 3)."""
+    NP = piece_start.shape[0] - 1
+    P = consts.shape[0]
+    B = block.shape[0]
+    for p in prange(NP):
+        xs = np.empty(B)
+        ys = np.empty(B)
+        zs = np.empty(B)
+        s0 = piece_start[p]
+        s1 = piece_start[p + 1]
+        for i in range(P):
+            sx = 0.0
+            sy = 0.0
+            sz = 0.0
+            for b in range(s0, s1, B):
+                nb = min(B, s1 - b)
+                _chain_block(trig_t, jtype, consts[i], tool, b, nb, xs, ys, zs)
+                for k in range(nb):
+                    sx += xs[k]
+                    sy += ys[k]
+                    sz += zs[k]
+            out[p, i, 0] = sx
+            out[p, i, 1] = sy
+            out[p, i, 2] = sz
+
+
+@njit(cache=True)
+def qr_merge(R, Wt, m):
+    """Householder QR of [R; W] in place: R (c, c) upper triangular becomes the R factor of the
+    stacked rows; W is given transposed, Wt (c, M), of which the first m columns are rows.
+    Wt is overwritten. Signs of R's rows are Householder's (only R^T R is meaningful)."""
+    c = R.shape[0]
+    for j in range(c):
+        sig = 0.0
+        for i in range(m):
+            sig += Wt[j, i] * Wt[j, i]
+        if sig == 0.0:
+            continue
+        a = R[j, j]
+        nrm = np.sqrt(a * a + sig)
+        beta = -nrm if a >= 0.0 else nrm
+        v0 = a - beta
+        vtv = v0 * v0 + sig
+        for k in range(j + 1, c):
+            s = v0 * R[j, k]
+            for i in range(m):
+                s += Wt[j, i] * Wt[k, i]
+            f = 2.0 * s / vtv
+            R[j, k] -= f * v0
+            for i in range(m):
+                Wt[k, i] -= f * Wt[j, i]
+        R[j, j] = beta
+
+
+@njit(cache=True, parallel=True)
+def piece_qr(trig_t, jtype, consts, tool, inv2h, cents, piece_start, piece_group, n_nuis,
+             with_resid, block, out_R, out_move):
+    """R factor, per piece, of the rows [omega x e_r (n_nuis = 0 or 3 columns) | d e_r / d E_k
+    (nc columns, central differences) | e_r (with_resid: 1 column)], three rows per sample; and
+    the sums over the piece of |d p_r / d E_k|^2 (nc,).
+
+    consts (1 + 2 nc, J, 12): individual 0 is the base point, 1 + 2k / 2 + 2k are E +- h_k;
+    inv2h (nc,) = 1 / (2 h_k); cents (G, 1 + 2 nc, 3) the groups' centroids for every
+    individual; out_R (NP, c, c), c = n_nuis + nc + with_resid; out_move (NP, nc)."""
+    NP = piece_start.shape[0] - 1
+    P = consts.shape[0]
+    nc = (P - 1) // 2
+    B = block.shape[0]
+    c = n_nuis + nc + with_resid
+    for p in prange(NP):
+        pos = np.empty((P, 3, B))
+        Wt = np.empty((c, 3 * B))
+        R = out_R[p]
+        R[:, :] = 0.0
+        mv = out_move[p]
+        mv[:] = 0.0
+        g = piece_group[p]
+        s0 = piece_start[p]
+        s1 = piece_start[p + 1]
+        for b in range(s0, s1, B):
+            nb = min(B, s1 - b)
+            for i in range(P):
+                _chain_block(trig_t, jtype, consts[i], tool, b, nb, pos[i, 0], pos[i, 1], pos[i, 2])
+            for k in range(nb):
+                ex = pos[0, 0, k] - cents[g, 0, 0]
+                ey = pos[0, 1, k] - cents[g, 0, 1]
+                ez = pos[0, 2, k] - cents[g, 0, 2]
+                r = 3 * k
+                if n_nuis == 3:
+                    # x^ x e = (0, -ez, ey), y^ x e = (ez, 0, -ex), z^ x e = (-ey, ex, 0)
+                    Wt[0, r] = 0.0
+                    Wt[0, r + 1] = -ez
+                    Wt[0, r + 2] = ey
+                    Wt[1, r] = ez
+                    Wt[1, r + 1] = 0.0
+                    Wt[1, r + 2] = -ex
+                    Wt[2, r] = -ey
+                    Wt[2, r + 1] = ex
+                    Wt[2, r + 2] = 0.0
+                for q in range(nc):
+                    ip = 1 + 2 * q
+                    im = 2 + 2 * q
+                    m2 = 0.0
+                    for a in range(3):
+                        rp = pos[ip, a, k] - cents[g, ip, a]
+                        rm = pos[im, a, k] - cents[g, im, a]
+                        Wt[n_nuis + q, r + a] = (rp - rm) * inv2h[q]
+                        dp = (pos[ip, a, k] - pos[im, a, k]) * inv2h[q]
+                        m2 += dp * dp
+                    mv[q] += m2
+                if with_resid == 1:
+                    Wt[c - 1, r] = ex
+                    Wt[c - 1, r + 1] = ey
+                    Wt[c - 1, r + 2] = ez
+            qr_merge(R, Wt, 3 * nb)
+
+
+@njit(cache=True)
+def qr_reduce(piece_R, piece_owner, out):
+    """Stack the pieces' R factors owner by owner, in piece order (sequential: the reduction
+    order is fixed). piece_R (NP, c, c), piece_owner (NP,) in 0..O-1, out (O, c, c)."""
+    c = piece_R.shape[1]
+    out[:, :, :] = 0.0
+    Wt = np.empty((c, c))
+    for p in range(piece_R.shape[0]):
+        for i in range(c):
+            for k in range(c):
+                Wt[k, i] = piece_R[p, i, k]
+        qr_merge(out[piece_owner[p]], Wt, c)

@@ -20,7 +20,7 @@ import numpy as np
 import scipy.linalg
 
 from ccmma_cli.arm import FIELDS
-from ccmma_cli.objective import Objective
+from ccmma_cli.objective import JacobianSummary, Objective
 
 LENGTH_STEP_MM = 1e-3
 ANGLE_STEP_RAD = 1e-6
@@ -62,7 +62,9 @@ def jacobian(objective: Objective, errors: np.ndarray, columns=None, perturbed=N
 def position_jacobian_norms(objective: Objective, errors: np.ndarray, perturbed=None) -> np.ndarray:
     """(5J,) RMS probe motion (mm per unit) each parameter causes: zero means it does not move
     the probe at all (e.g. a rotation about the tip when the tool offset is zero)."""
-    pos, h = perturbed if perturbed is not None else perturbed_positions(objective, errors)
+    if perturbed is None:
+        return np.sqrt(summary_at(objective, errors).move_sq / objective.n_samples)
+    pos, h = perturbed
     dp = (pos[0::2] - pos[1::2]) / (2 * h)[:, None, None]
     return np.sqrt(np.mean(np.sum(dp ** 2, axis=2), axis=1))
 
@@ -119,17 +121,51 @@ class Identifiability:
                 "strength": {k: float(v) for k, v in self.strength.items()}}
 
 
+def rigid_projected(summary: JacobianSummary, scale=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Small matrices with the column geometry of the Jacobian (rows: stacked per-placement R
+    blocks, then the K length rows), columns divided by `scale`: (raw, rigid-projected, the
+    projected sample rows only). The projection is that of `project_rigid`, done per
+    placement on the small factors: the nuisance columns omega x e_r of one placement live on
+    its rows only, so the nuisance matrix is block diagonal, its singular values are those of
+    the blocks, and its left singular vectors map into each block's basis."""
+    a = summary.n_nuis
+    nc = summary.columns.size
+    scale = np.ones(nc) if scale is None else np.asarray(scale, dtype=np.float64)
+    blocks = [summary.R[q][:, a:a + nc] / scale for q in range(summary.R.shape[0])]
+    proj = list(blocks)
+    if a:
+        svds = [np.linalg.svd(summary.R[q][:, :a], full_matrices=False) for q in range(summary.R.shape[0])]
+        smax = max((float(sv[1].max(initial=0.0)) for sv in svds), default=0.0)
+        for q, (U, sv, _) in enumerate(svds):
+            U = U[:, sv > 1e-12 * max(smax, 1e-300)]
+            proj[q] = blocks[q] - U @ (U.T @ blocks[q])
+    J_l = summary.J_l / scale
+    e_proj = np.vstack(proj) if proj else np.zeros((0, nc))
+    return np.vstack(blocks + [J_l]), np.vstack([e_proj, J_l]), e_proj
+
+
+def summary_at(objective: Objective, errors) -> JacobianSummary:
+    """The accumulated Jacobian of all 5J columns with the rigid-rotation columns and the
+    residuals (one call serves the rank analysis and the uncertainty at the same point)."""
+    n = objective.n_params
+    return objective.jacobian_summary(errors, np.arange(n), steps(objective), nuisance=True, resid=True)
+
+
 def analyse(objective: Objective, errors, tolerance: float, exclude=()) -> Identifiability:
     """Rank the 5J errors at `errors` by a pivoted QR of the scaled, rigid-projected Jacobian.
 
     Columns whose pivot |R_kk| falls below tolerance * |R_00| are fixed at zero error, each with
-    a reason; `exclude` names parameters fixed beforehand (reason: 'fixed by request')."""
+    a reason; `exclude` names parameters fixed beforehand (reason: 'fixed by request').
+
+    The Jacobian is never formed: `Objective.jacobian_summary` accumulates the R factor of its
+    sample rows per placement, block by block, and everything below (pivoted QR, column norms,
+    least squares, SVD) runs on that small matrix stacked with the length rows, which has the
+    same Gram matrix and so the same pivots, norms and singular values."""
     errors = np.asarray(errors, dtype=np.float64).ravel()
     names = objective.arm.parameter_names
     scale = parameter_scales(objective)
-    perturbed = perturbed_positions(objective, errors)   # one population call for both uses
-    J_raw = jacobian(objective, errors, perturbed=perturbed) / scale
-    J = project_rigid(J_raw, rotation_nuisance(objective, errors))
+    summ = summary_at(objective, errors)
+    J_raw, J, _ = rigid_projected(summ, scale)
     excluded = [names.index(x) for x in exclude]
     cand = np.array([k for k in range(len(names)) if k not in excluded], dtype=np.int64)
     _, R, piv = scipy.linalg.qr(J[:, cand], mode="economic", pivoting=True)
@@ -143,7 +179,7 @@ def analyse(objective: Objective, errors, tolerance: float, exclude=()) -> Ident
     fixed = [names[k] for k in order[rank:]] + [names[k] for k in excluded]
     col_norm = np.linalg.norm(J, axis=0) / ref
     raw_norm = np.linalg.norm(J_raw, axis=0) / ref
-    move = position_jacobian_norms(objective, errors, perturbed=perturbed) / scale
+    move = np.sqrt(summ.move_sq / objective.n_samples) / scale
     move_ref = max(float(move.max()), 1e-300)
     reasons = {}
     for k in order[rank:]:
@@ -196,17 +232,16 @@ def uncertainty(objective: Objective, errors, free_index, objective_value: float
     free = np.asarray(free_index, dtype=np.int64)
     d = objective.design
     N = objective.n_samples
-    J = jacobian(objective, errors, free)
-    J = project_rigid(J, rotation_nuisance(objective, errors))
+    summ = summary_at(objective, errors).select(free)
+    _, J, J_e = rigid_projected(summ)
+    J_l = summ.J_l
     n = J.shape[1]
-    st = objective.stats(errors)
     dof = 3 * N - 3 * d.n_groups
     if dof <= 0 or n == 0:
         return np.full(n, np.nan), dof, np.full((n, n), np.nan)
-    s2 = float(np.sum(st.position_errors_mm ** 2)) / dof
-    J_e = J[: 3 * N]
-    J_l = J[3 * N:]
-    diff = st.centroids_mm[d.pair_a] - st.centroids_mm[d.pair_b]
+    s2 = float(np.sum(summ.resid_rows ** 2)) / dof
+    cents = summ.centroids
+    diff = cents[d.pair_a] - cents[d.pair_b]
     u = diff / np.linalg.norm(diff, axis=1, keepdims=True)                   # (K, 3)
     contrib = np.sqrt(d.pair_weight)[:, None, None] * u[:, :, None] * J_l[:, None, :]   # (K, 3, n)
     T = np.zeros((d.n_groups, 3, n))

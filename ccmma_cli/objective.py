@@ -18,6 +18,55 @@ from ccmma_cli.errors import CalibrationError
 from ccmma_cli.kinematics import as_population, joint_types, positions_population, reading_trig
 
 BLOCK = 128  # samples pushed through the chain together in the kernel (measured: 64-128 best)
+PIECE = 4096  # samples of one group per parallel work item of the Jacobian kernels (fixed partition)
+SEARCH_SAMPLES = 50_000  # the global search of a larger session runs on a stratified subset
+
+
+@dataclass(frozen=True, eq=False)
+class JacobianSummary:
+    """What the Jacobian-type algorithms need from the (3N + K) x nc central-difference Jacobian
+    of the residuals at one point, accumulated block by block without ever holding it.
+
+    For every placement q, R[q] (c, c) is the R factor of that placement's sample rows
+    [omega x e_r (n_nuis columns) | d e_r / d E (nc) | e_r (1 if with_resid)]: the rows of
+    different placements are disjoint, so Q_q R[q] is that row block of the matrix and any
+    orthogonal-invariant quantity (column norms, Gram matrix, QR, SVD, least squares,
+    projections) of the full matrix can be computed from the stacked small factors plus the
+    K length rows J_l / r_l. Parameter units (mm, rad); no column scaling."""
+
+    columns: np.ndarray    # (nc,) indices into the 5J vector
+    steps: np.ndarray      # (nc,) central-difference steps h
+    R: np.ndarray          # (placements, c, c)
+    n_nuis: int            # 0 or 3
+    with_resid: bool
+    J_l: np.ndarray        # (K, nc) Jacobian of the length residuals sqrt(w) l
+    r_l: np.ndarray        # (K,) length residuals at the point
+    centroids: np.ndarray  # (G, 3) at the point
+    move_sq: np.ndarray    # (nc,) sum over samples of |d p_r / d E_k|^2
+
+    @property
+    def e_rows(self) -> np.ndarray:
+        """(placements * c, nc) surrogate of the sample rows of the Jacobian."""
+        a = self.n_nuis
+        return self.R[:, :, a:a + self.columns.size].reshape(-1, self.columns.size)
+
+    @property
+    def resid_rows(self) -> np.ndarray:
+        """(placements * c,) surrogate of the sample residuals e_r (same basis as e_rows)."""
+        if not self.with_resid:
+            raise ValueError("accumulated without the residual column")
+        return self.R[:, :, -1].reshape(-1)
+
+    def select(self, index) -> JacobianSummary:
+        """The summary of a subset of its columns (positions in `columns`)."""
+        index = np.asarray(index, dtype=np.int64)
+        a = self.n_nuis
+        keep = np.concatenate([np.arange(a), a + index,
+                               [self.R.shape[2] - 1] if self.with_resid else np.zeros(0, np.int64)])
+        return JacobianSummary(columns=self.columns[index], steps=self.steps[index],
+                               R=np.ascontiguousarray(self.R[:, :, keep]), n_nuis=a,
+                               with_resid=self.with_resid, J_l=self.J_l[:, index], r_l=self.r_l,
+                               centroids=self.centroids, move_sq=self.move_sq[index])
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,6 +175,9 @@ class Objective:
     def __init__(self, arm: ArmModel, readings, hole, placement, board_positions_mm):
         self.arm = arm
         self.design = make_design(hole, placement, board_positions_mm)
+        self._hole = np.asarray(hole)
+        self._placement = np.asarray(placement)
+        self._board = board_positions_mm
         readings = np.asarray(readings, dtype=np.float64)
         self.readings = readings
         self.n_samples = int(readings.shape[0])
@@ -136,6 +188,24 @@ class Objective:
         self._tool = np.ascontiguousarray(arm.tool_mm, dtype=np.float64)
         self._scratch: dict[int, tuple[np.ndarray, ...]] = {}
         self.n_params = 5 * arm.n_joints
+        self._pieces()
+        self._summary_cache: list = []
+
+    def _pieces(self) -> None:
+        """The fixed partition of the sorted samples into pieces of one group, <= PIECE each."""
+        d = self.design
+        n_per = -(-d.group_count // PIECE)                     # ceil, >= 1 (groups have >= 2)
+        piece_group = np.repeat(np.arange(d.n_groups), n_per)
+        first = np.repeat(np.cumsum(n_per) - n_per, n_per)
+        k = np.arange(piece_group.size) - first                # piece index within its group
+        start = d.group_start[piece_group] + (k * d.group_count[piece_group]) // n_per[piece_group]
+        self._piece_start = np.append(start, d.group_start[-1]).astype(np.int64)
+        self._piece_group = piece_group.astype(np.int64)
+        self._group_first_piece = (np.cumsum(n_per) - n_per).astype(np.int64)
+        _, place = np.unique(d.group_placement, return_inverse=True)
+        self._group_place = place.ravel().astype(np.int64)
+        self._n_places = int(place.max()) + 1 if place.size else 0
+        self._piece_place = self._group_place[piece_group]
 
     @classmethod
     def from_session(cls, arm: ArmModel, session) -> Objective:
@@ -166,6 +236,70 @@ class Objective:
     def positions(self, errors) -> np.ndarray:
         """(P, 5J) -> (P, N, 3) probe positions in the original sample order."""
         return positions_population(self.arm, self.readings, errors)
+
+    def jacobian_summary(self, errors, columns, steps, nuisance: bool = True,
+                         resid: bool = True) -> JacobianSummary:
+        """Accumulate the central-difference Jacobian of the residuals at `errors` (5J,) for
+        `columns` with steps `steps` (parameter units), block by block (see JacobianSummary).
+        The last few results are kept: the rank analysis at the solution and the uncertainty
+        ask for the same point."""
+        errors = np.ascontiguousarray(np.asarray(errors, dtype=np.float64).ravel())
+        cols = np.ascontiguousarray(np.asarray(columns, dtype=np.int64).ravel())
+        h = np.ascontiguousarray(np.asarray(steps, dtype=np.float64).ravel())
+        key = (errors.tobytes(), cols.tobytes(), h.tobytes(), bool(nuisance), bool(resid))
+        for k, v in self._summary_cache:
+            if k == key:
+                return v
+        nc = cols.size
+        pop = np.repeat(errors[None, :], 1 + 2 * nc, axis=0)
+        pop[1 + 2 * np.arange(nc), cols] += h
+        pop[2 + 2 * np.arange(nc), cols] -= h
+        pop = as_population(self.arm, pop)
+        J = self.arm.n_joints
+        consts = np.empty((pop.shape[0], J, 12))
+        _kernels.population_constants(self._nominal, pop, consts)
+        d = self.design
+        block = np.empty(BLOCK)
+        NP = self._piece_group.size
+        sums = np.empty((NP, pop.shape[0], 3))
+        _kernels.piece_sums(self._trig_t, self._jtype, consts, self._tool, self._piece_start, block, sums)
+        cents = np.add.reduceat(sums, self._group_first_piece, axis=0) / d.group_count[:, None, None]
+        cents = np.ascontiguousarray(cents)
+        n_nuis = 3 if nuisance else 0
+        c = n_nuis + nc + int(resid)
+        piece_R = np.empty((NP, c, c))
+        move = np.empty((NP, nc))
+        _kernels.piece_qr(self._trig_t, self._jtype, consts, self._tool, 1.0 / (2.0 * h), cents,
+                          self._piece_start, self._piece_group, n_nuis, int(resid), block, piece_R, move)
+        R = np.empty((self._n_places, c, c))
+        _kernels.qr_reduce(piece_R, self._piece_place, R)
+        diff = cents[d.pair_a] - cents[d.pair_b]                       # (K, P, 3)
+        ell = np.sqrt(np.sum(diff ** 2, axis=2)) - d.pair_dist_mm[:, None]
+        rl = np.sqrt(d.pair_weight)[:, None] * ell                     # (K, P)
+        J_l = (rl[:, 1::2] - rl[:, 2::2]) / (2 * h)
+        out = JacobianSummary(columns=cols, steps=h, R=R, n_nuis=n_nuis, with_resid=bool(resid),
+                              J_l=J_l, r_l=rl[:, 0].copy(), centroids=cents[:, 0, :].copy(),
+                              move_sq=np.sum(move, axis=0))
+        self._summary_cache = (self._summary_cache + [(key, out)])[-2:]
+        return out
+
+    def search_objective(self, max_samples: int = SEARCH_SAMPLES) -> Objective:
+        """This objective, or for a session of more than `max_samples` samples the objective of a
+        stratified subset (every hole keeps the same share of its samples, evenly spread over
+        its recording order, at least 3): for the global search, whose only job is the basin;
+        the polish then runs on every sample."""
+        if self.n_samples <= max_samples:
+            return self
+        d = self.design
+        frac = max_samples / self.n_samples
+        keep = []
+        for g in range(d.n_groups):
+            idx = np.sort(d.order[d.group_start[g]:d.group_start[g + 1]])
+            m = min(idx.size, max(3, int(np.ceil(frac * idx.size))))
+            keep.append(idx[(np.arange(m) * idx.size) // m])
+        keep = np.sort(np.concatenate(keep))
+        board = self._board
+        return Objective(self.arm, self.readings[keep], self._hole[keep], self._placement[keep], board)
 
     def residuals_from_positions(self, pos: np.ndarray) -> np.ndarray:
         """(P, N, 3) positions -> (P, 3N + K) residuals [e_r (x, y, z per sample, original

@@ -2,7 +2,16 @@
 
 GSAA finds the basin; LM reaches the noise floor. The residuals are those whose squares sum to
 the objective (MODEL.md §4), and the Jacobian is the same central difference that the
-identifiability analysis uses, one population kernel call per evaluation.
+identifiability analysis uses.
+
+MINPACK is given a compressed problem with the same iterations: at every point x the
+accumulated R factor [[R, z], [0, rho]] of [J | r] (`Objective.jacobian_summary`, block by
+block, never the (3N + K) x n Jacobian) yields n + 1 residuals f = [z, rho] and the Jacobian
+[R; 0]. They have the norm |r|, the Gram matrix J^T J, the gradient J^T r and the column norms
+of the real problem, which is all that MINPACK's lmder uses (its QR, the LM parameter, the
+'jac' scaling, the ftol/xtol/gtol tests), so the steps are those of the full problem up to
+rounding. The cost: every residual evaluation accumulates the Jacobian (it comes with the same
+pass), and the following Jacobian call at that point is free.
 """
 
 from __future__ import annotations
@@ -12,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ccmma_cli.identify import jacobian
+from ccmma_cli.identify import steps
 from ccmma_cli.objective import Objective
 from ccmma_cli.settings import PolishSettings
 
@@ -27,21 +36,41 @@ class PolishResult:
     wall_s: float
 
 
+def compressed_problem(objective: Objective, errors, free) -> np.ndarray:
+    """(n + 1, n + 1) upper triangular [[R, z], [0, rho]]: the R factor of [J | r] at `errors`
+    for the free columns (J^T J = R^T R, J^T r = R^T z, |r|^2 = |z|^2 + rho^2)."""
+    free = np.asarray(free, dtype=np.int64)
+    s = objective.jacobian_summary(errors, free, steps(objective)[free], nuisance=False, resid=True)
+    rows = np.vstack([s.R.reshape(-1, s.R.shape[2]), np.column_stack([s.J_l, s.r_l])])
+    return np.linalg.qr(rows, mode="r")
+
+
 def polish(objective: Objective, start, free_index, settings: PolishSettings) -> PolishResult:
     start = np.asarray(start, dtype=np.float64).ravel().copy()
     free = np.asarray(free_index, dtype=np.int64)
     t0 = time.perf_counter()
+    cache: dict[bytes, np.ndarray] = {}
 
     def full(x):
         e = start.copy()
         e[free] = x
         return e
 
+    def factor(x):
+        key = np.asarray(x, dtype=np.float64).tobytes()
+        R = cache.get(key)
+        if R is None:
+            R = compressed_problem(objective, full(x), free)
+            if len(cache) > 4:
+                cache.clear()
+            cache[key] = R
+        return R
+
     def fun(x):
-        return objective.residuals(full(x)[None, :])[0]
+        return factor(x)[:, -1].copy()
 
     def jac(x):
-        return jacobian(objective, full(x), free)
+        return factor(x)[:, :-1].copy()
 
     if free.size == 0:
         F = float(objective.evaluate(start[None, :])[0])
