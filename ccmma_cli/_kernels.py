@@ -412,3 +412,178 @@ def qr_reduce(piece_R, piece_owner, out):
             for k in range(c):
                 Wt[k, i] = piece_R[p, i, k]
         qr_merge(out[piece_owner[p]], Wt, c)
+
+
+# ---------------------------------------------------------------------------------------------
+# Inverse kinematics of the simulator (simulate.py): damped least squares per target.
+
+
+@njit(cache=True)
+def _probe_q(q, jtype, C, tool, out):
+    """Probe position for readings q (J,) (sin/cos computed here) into out (3,)."""
+    J = C.shape[0]
+    x = tool[0]
+    y = tool[1]
+    z = tool[2]
+    for j in range(J - 1, -1, -1):
+        nx = C[j, 0] * x + C[j, 1] * y + C[j, 2] * z + C[j, 9]
+        ny = C[j, 3] * x + C[j, 4] * y + C[j, 5] * z + C[j, 10]
+        nz = C[j, 6] * x + C[j, 7] * y + C[j, 8] * z + C[j, 11]
+        if jtype[j] == REVOLUTE:
+            c = np.cos(q[j])
+            s = np.sin(q[j])
+            x = c * nx - s * ny
+            y = s * nx + c * ny
+            z = nz
+        else:
+            x = nx
+            y = ny
+            z = nz + q[j]
+    out[0] = x
+    out[1] = y
+    out[2] = z
+
+
+@njit(cache=True)
+def _fk_jac(q, jtype, C, tool, step, f, jac, qq, tmp):
+    """f (3,) = p(q); jac (3, J) forward differences (p(q + step_j e_j) - f) / step_j."""
+    J = q.shape[0]
+    _probe_q(q, jtype, C, tool, f)
+    for j in range(J):
+        for i in range(J):
+            qq[i] = q[i]
+        qq[j] += step[j]
+        _probe_q(qq, jtype, C, tool, tmp)
+        for a in range(3):
+            jac[a, j] = (tmp[a] - f[a]) / step[j]
+
+
+@njit(cache=True)
+def _solve_small(A, b, n):
+    """Solve A x = b in place (x in b) for the leading n x n block: Gaussian elimination with
+    partial pivoting. A is overwritten."""
+    for k in range(n):
+        p = k
+        best = abs(A[k, k])
+        for i in range(k + 1, n):
+            if abs(A[i, k]) > best:
+                best = abs(A[i, k])
+                p = i
+        if p != k:
+            for jj in range(n):
+                t = A[k, jj]
+                A[k, jj] = A[p, jj]
+                A[p, jj] = t
+            t = b[k]
+            b[k] = b[p]
+            b[p] = t
+        for i in range(k + 1, n):
+            f = A[i, k] / A[k, k]
+            for jj in range(k, n):
+                A[i, jj] -= f * A[k, jj]
+            b[i] -= f * b[k]
+    for k in range(n - 1, -1, -1):
+        s = b[k]
+        for jj in range(k + 1, n):
+            s -= A[k, jj] * b[jj]
+        b[k] = s / A[k, k]
+
+
+@njit(cache=True)
+def _ik_one(t, q, jtype, C, tool, scale, step, lo, wrap, max_du, tol, max_iter, w):
+    """Levenberg-Marquardt from readings q (J,) (updated in place) to target t (3,); returns
+    the final distance |t - p(q)|. w: work arrays."""
+    J = q.shape[0]
+    f, jac, qq, tmp, fn, jn, qn, du, A, y = w
+    _fk_jac(q, jtype, C, tool, step, f, jac, qq, tmp)
+    err = np.sqrt((t[0] - f[0]) ** 2 + (t[1] - f[1]) ** 2 + (t[2] - f[2]) ** 2)
+    mu = 1e-3
+    if err < tol:
+        return err
+    for _ in range(max_iter):
+        e0 = t[0] - f[0]
+        e1 = t[1] - f[1]
+        e2 = t[2] - f[2]
+        if J >= 3:   # minimum-norm damped step du = Ju^T (Ju Ju^T + mu I)^-1 e
+            for a in range(3):
+                for b in range(3):
+                    s = 0.0
+                    for j in range(J):
+                        s += (jac[a, j] / scale[j]) * (jac[b, j] / scale[j])
+                    A[a, b] = s + (mu if a == b else 0.0)
+            y[0] = e0
+            y[1] = e1
+            y[2] = e2
+            _solve_small(A, y, 3)
+            for j in range(J):
+                du[j] = (jac[0, j] / scale[j]) * y[0] + (jac[1, j] / scale[j]) * y[1] \
+                    + (jac[2, j] / scale[j]) * y[2]
+        else:        # (Ju^T Ju + mu I) du = Ju^T e
+            for i in range(J):
+                for k in range(J):
+                    s = 0.0
+                    for a in range(3):
+                        s += (jac[a, i] / scale[i]) * (jac[a, k] / scale[k])
+                    A[i, k] = s + (mu if i == k else 0.0)
+                du[i] = (jac[0, i] / scale[i]) * e0 + (jac[1, i] / scale[i]) * e1 \
+                    + (jac[2, i] / scale[i]) * e2
+            _solve_small(A, du, J)
+        nrm = 0.0
+        for j in range(J):
+            nrm += du[j] * du[j]
+        nrm = np.sqrt(nrm)
+        fac = min(1.0, max_du / max(nrm, 1e-300))
+        for j in range(J):
+            v = q[j] + du[j] * fac / scale[j]
+            if wrap[j]:
+                v = lo[j] + np.mod(v - lo[j], 2.0 * np.pi)
+            qn[j] = v
+        _fk_jac(qn, jtype, C, tool, step, fn, jn, qq, tmp)
+        en = np.sqrt((t[0] - fn[0]) ** 2 + (t[1] - fn[1]) ** 2 + (t[2] - fn[2]) ** 2)
+        if en < err:
+            for j in range(J):
+                q[j] = qn[j]
+                for a in range(3):
+                    jac[a, j] = jn[a, j]
+            for a in range(3):
+                f[a] = fn[a]
+            err = en
+            mu = max(mu * 0.2, 1e-12)
+        else:
+            mu *= 10.0
+        if err < tol or mu >= 1e8:
+            break
+    return err
+
+
+@njit(cache=True, parallel=True)
+def ik_first_solution(targets, q0, jtype, C, tool, scale, step, lo, hi, wrap, max_du, tol, max_iter,
+                      out_q, out_found):
+    """For every target m (M, 3): LM from its starts q0 (M, n, J) in order, stopping at the first
+    that converges (|t - p| < tol) inside [lo, hi]: out_q (M, J) its readings, out_found (M,).
+    The answer is the first successful start, as when all starts are solved."""
+    M = targets.shape[0]
+    n = q0.shape[1]
+    J = q0.shape[2]
+    for m in prange(M):
+        n3 = max(3, J)
+        w = (np.empty(3), np.empty((3, J)), np.empty(J), np.empty(3), np.empty(3), np.empty((3, J)),
+             np.empty(J), np.empty(n3), np.empty((n3, n3)), np.empty(3))
+        q = np.empty(J)
+        out_found[m] = False
+        for s in range(n):
+            for j in range(J):
+                q[j] = q0[m, s, j]
+            err = _ik_one(targets[m], q, jtype, C, tool, scale, step, lo, wrap, max_du, tol, max_iter, w)
+            inside = True
+            for j in range(J):
+                if q[j] < lo[j] or q[j] > hi[j]:
+                    inside = False
+            if err < tol and inside:
+                for j in range(J):
+                    out_q[m, j] = q[j]
+                out_found[m] = True
+                break
+        if not out_found[m]:
+            for j in range(J):
+                out_q[m, j] = np.nan

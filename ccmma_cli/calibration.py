@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -127,11 +128,18 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     rng = np.random.default_rng(seed)
 
     def run_gsaa(obj):
-        def population_objective(x):
+        # with a polish to follow, a large session's search runs on a stratified subset
+        # (Objective.search_objective); its best is then valued on every sample
+        search = obj.search_objective() if do_polish else obj
+
+        def population_objective(x, o=search):
             pop = np.zeros((x.shape[0], n))
             pop[:, free] = x
-            return obj.evaluate(pop)
-        return Gsaa(population_objective, -half, half, config.gsaa, rng, x0=np.zeros(free.size)).solve(callback)
+            return o.evaluate(pop)
+        res = Gsaa(population_objective, -half, half, config.gsaa, rng, x0=np.zeros(free.size)).solve(callback)
+        if search is not obj:
+            res = dataclasses.replace(res, fun=float(population_objective(res.x[None, :], obj)[0]))
+        return res
 
     def merge(a: PolishResult | None, b: PolishResult) -> PolishResult:
         if a is None:

@@ -21,12 +21,26 @@ def reading_trig(arm: ArmModel, readings: np.ndarray) -> np.ndarray:
     if q.ndim != 2 or q.shape[1] != arm.n_joints:
         raise CcmmaError(f"readings must have shape (N, {arm.n_joints}), got {q.shape}",
                          field="readings")
-    rev = arm.revolute
-    trig = np.zeros(q.shape + (2,))
-    trig[:, rev, 0] = np.cos(q[:, rev])
-    trig[:, rev, 1] = np.sin(q[:, rev])
-    trig[:, ~rev, 0] = q[:, ~rev]
-    return np.ascontiguousarray(trig)
+    return np.ascontiguousarray(reading_trig_t(arm, q).transpose(2, 0, 1))
+
+
+def reading_trig_t(arm: ArmModel, readings: np.ndarray, order=None) -> np.ndarray:
+    """The same values joint-major, (J, 2, N) C-contiguous, of the samples in `order` (default
+    all, as given): one joint's values contiguous over samples, as the objective kernel reads
+    them. One pass per joint column (no fancy-indexed assignment over the whole array)."""
+    q = np.asarray(readings, dtype=np.float64)
+    if q.ndim != 2 or q.shape[1] != arm.n_joints:
+        raise CcmmaError(f"readings must have shape (N, {arm.n_joints}), got {q.shape}",
+                         field="readings")
+    qt = np.ascontiguousarray((q if order is None else q[order]).T)      # (J, N)
+    out = np.zeros((arm.n_joints, 2, qt.shape[1]))
+    for j in range(arm.n_joints):
+        if arm.revolute[j]:
+            np.cos(qt[j], out=out[j, 0])
+            np.sin(qt[j], out=out[j, 1])
+        else:
+            out[j, 0] = qt[j]
+    return out
 
 
 def as_population(arm: ArmModel, errors) -> np.ndarray:

@@ -15,7 +15,7 @@ import numpy as np
 from ccmma_cli import _kernels
 from ccmma_cli.arm import ArmModel
 from ccmma_cli.errors import CalibrationError
-from ccmma_cli.kinematics import as_population, joint_types, positions_population, reading_trig
+from ccmma_cli.kinematics import as_population, joint_types, positions_population, reading_trig_t
 
 BLOCK = 128  # samples pushed through the chain together in the kernel (measured: 64-128 best)
 PIECE = 4096  # samples of one group per parallel work item of the Jacobian kernels (fixed partition)
@@ -104,10 +104,20 @@ def make_design(hole, placement, board_positions_mm) -> Design:
     hole = np.asarray(hole, dtype=np.int64)
     placement = np.asarray(placement, dtype=np.int64)
     board = np.asarray(board_positions_mm, dtype=np.float64)
-    order = np.lexsort((np.arange(hole.shape[0]), hole, placement))
-    keys = np.stack([placement, hole], axis=1)
-    uniq, labels, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    labels = labels.ravel()
+    # one integer key per (placement, hole), sorted stably: the order of
+    # lexsort((index, hole, placement)) without np.unique(axis=0), which sorts rows as records
+    # (1.4 s for 200,000 samples)
+    places, p_rank = np.unique(placement, return_inverse=True)
+    holes, h_rank = np.unique(hole, return_inverse=True)
+    key = p_rank.ravel().astype(np.int64) * max(holes.size, 1) + h_rank.ravel()
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    first = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]])) if ks.size else np.zeros(0, np.int64)
+    counts = np.diff(np.append(first, ks.size))
+    labels = np.empty(ks.size, dtype=np.int64)
+    labels[order] = np.repeat(np.arange(first.size), counts)
+    uk = ks[first]
+    uniq = np.stack([places[uk // max(holes.size, 1)], holes[uk % max(holes.size, 1)]], axis=1)
     if np.any(counts < 2):
         g = int(np.argmin(counts))
         raise CalibrationError(f"placement {uniq[g, 0]} hole {uniq[g, 1]} has {counts[g]} sample; "
@@ -182,7 +192,7 @@ class Objective:
         self.readings = readings
         self.n_samples = int(readings.shape[0])
         # joint-major (J, 2, N) in group order: one joint's values contiguous over samples
-        self._trig_t = np.ascontiguousarray(reading_trig(arm, readings)[self.design.order].transpose(1, 2, 0))
+        self._trig_t = reading_trig_t(arm, readings, self.design.order)
         self._jtype = joint_types(arm)
         self._nominal = np.ascontiguousarray(arm.nominal.ravel())
         self._tool = np.ascontiguousarray(arm.tool_mm, dtype=np.float64)

@@ -114,3 +114,111 @@ def objective_pairwise(pos, hole, placement, board_positions_mm):
         cents.append(p.mean(axis=0))
         counts.append(n)
     return F + _length_term(uniq, cents, counts, board_positions_mm)
+
+
+# ------------------------------------------------------------------- twins of the scale kernels
+
+
+def jacobian_summary(readings, hole, placement, board_positions_mm, revolute, nominal, tool_mm,
+                     errors, columns, steps, nuisance=True, resid=True):
+    """The twin of `Objective.jacobian_summary` (kernels piece_sums, piece_qr, qr_reduce), from
+    the definitions: every residual vector r(E +- h_k e_k) in full, the central-difference
+    Jacobian, and per placement the Gram matrix of the columns [omega x e_r | J_e | e_r].
+
+    Returns (gram per placement id (dict of (c, c)), J_l (K, nc), r_l (K,), centroids (G, 3),
+    move_sq (nc,)); groups and pairs in the (placement, hole) order of `group_labels`."""
+    errors = np.asarray(errors, dtype=float).ravel()
+    J = len(revolute)
+    labels, uniq = group_labels(hole, placement)
+    G = len(uniq)
+    pairs = [(a, b) for a in range(G) for b in range(a + 1, G) if uniq[a, 0] == uniq[b, 0]]
+    board = np.asarray(board_positions_mm, dtype=float)
+
+    def parts(e):
+        pos = positions(readings, revolute, nominal, e.reshape(J, 5), tool_mm)
+        cents = np.array([pos[labels == g].mean(axis=0) for g in range(G)])
+        res = pos - cents[labels]
+        rl = []
+        for a, b in pairs:
+            na, nb = np.sum(labels == a), np.sum(labels == b)
+            D = np.linalg.norm(board[uniq[a, 1]] - board[uniq[b, 1]])
+            rl.append(np.sqrt(na * nb / (na + nb)) * (np.linalg.norm(cents[a] - cents[b]) - D))
+        return pos, cents, res, np.array(rl)
+
+    pos0, cents0, e0, rl0 = parts(errors)
+    Je, Jl, move = [], [], []
+    for k, h in zip(columns, steps, strict=True):
+        ep, em = errors.copy(), errors.copy()
+        ep[k] += h
+        em[k] -= h
+        pp, _, rp, lp = parts(ep)
+        pm, _, rm, lm = parts(em)
+        Je.append((rp - rm) / (2 * h))                      # (N, 3)
+        Jl.append((lp - lm) / (2 * h))
+        move.append(np.sum(((pp - pm) / (2 * h)) ** 2))
+    grams = {}
+    for q in np.unique(uniq[:, 0]):
+        rows = np.isin(labels, np.flatnonzero(uniq[:, 0] == q))
+        cols = []
+        if nuisance:
+            for axis in np.eye(3):
+                cols.append(np.cross(axis, e0[rows]).ravel())
+        cols += [j[rows].ravel() for j in Je]
+        if resid:
+            cols.append(e0[rows].ravel())
+        A = np.column_stack(cols)
+        grams[int(q)] = A.T @ A
+    return grams, np.column_stack(Jl) if Jl else np.zeros((len(pairs), 0)), rl0, cents0, np.array(move)
+
+
+def ik_first_solution(targets, q0, revolute, nominal, errors, tool_mm, scale, step, lo, hi, wrap,
+                      max_du, tol, max_iter):
+    """The twin of `_kernels.ik_first_solution`: per target, Levenberg-Marquardt from each start
+    in turn (damped minimum-norm steps in the scaled readings u = scale q, forward-difference
+    Jacobian), the first start that converges inside [lo, hi] wins. -> (q (M, J), found (M,))."""
+    targets = np.asarray(targets, dtype=float)
+    M, n, J = q0.shape
+
+    def fk(q):
+        return positions(q[None, :], revolute, nominal, errors, tool_mm)[0]
+
+    def fk_jac(q):
+        f = fk(q)
+        jac = np.empty((3, J))
+        for j in range(J):
+            qq = q.copy()
+            qq[j] += step[j]
+            jac[:, j] = (fk(qq) - f) / step[j]
+        return f, jac
+
+    out = np.full((M, J), np.nan)
+    found = np.zeros(M, dtype=bool)
+    for m in range(M):
+        t = targets[m]
+        for s in range(n):
+            q = q0[m, s].astype(float).copy()
+            f, jac = fk_jac(q)
+            err = np.linalg.norm(t - f)
+            mu = 1e-3
+            for _ in range(max_iter if err >= tol else 0):
+                Ju = jac / scale
+                if J >= 3:
+                    du = Ju.T @ np.linalg.solve(Ju @ Ju.T + mu * np.eye(3), t - f)
+                else:
+                    du = np.linalg.solve(Ju.T @ Ju + mu * np.eye(J), Ju.T @ (t - f))
+                du = du * min(1.0, max_du / max(np.linalg.norm(du), 1e-300))
+                qn = q + du / scale
+                qn = np.where(wrap, lo + np.mod(qn - lo, 2 * np.pi), qn)
+                fn, jn = fk_jac(qn)
+                en = np.linalg.norm(t - fn)
+                if en < err:
+                    q, f, jac, err = qn, fn, jn, en
+                    mu = max(mu * 0.2, 1e-12)
+                else:
+                    mu *= 10.0
+                if err < tol or mu >= 1e8:
+                    break
+            if err < tol and np.all((q >= lo) & (q <= hi)):
+                out[m], found[m] = q, True
+                break
+    return out, found

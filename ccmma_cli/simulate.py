@@ -11,8 +11,13 @@ session, bit for bit.
 The inverse kinematics is generic for any serial chain of prismatic and revolute joints: random
 starting readings drawn uniformly inside the joint ranges (which samples the redundancy of the
 arm broadly, e.g. both elbow branches and the whole 1-D family of poses per hole of the paper's
-arm), then a vectorised Levenberg-Marquardt iteration with a forward-difference
-Jacobian obtained from one batched call of `kinematics.positions` per iteration.
+arm), then a Levenberg-Marquardt iteration with a forward-difference Jacobian, one target per
+parallel iteration of a numba kernel (`_kernels.ik_first_solution`, plain-numpy twin
+`reference.ik_first_solution`). The iteration does not clip to the ranges: clipping piles
+solutions up at the joint stops (an operator does not hold a joint at its stop for a tenth of
+the samples); revolute readings whose range is narrower than a turn are wrapped into
+[lo, lo + 2 pi), and solutions that end outside the ranges are rejected, so that the next start
+takes their place.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ccmma_cli import kinematics
+from ccmma_cli import _kernels, kinematics
 from ccmma_cli.arm import FIELDS, PAPER_TABLE2, ArmModel, errors_from_dict, load_yaml
 from ccmma_cli.errors import CcmmaError, SimulationError
 from ccmma_cli.session import Session, Truth
@@ -216,70 +221,6 @@ def _column_scale(arm: ArmModel) -> np.ndarray:
     return _TWO_PI * arm.reach_mm / width
 
 
-def _wrap(arm: ArmModel, q: np.ndarray, lo: np.ndarray) -> np.ndarray:
-    """Wrap revolute readings into [lo, lo + 2 pi) when their range is narrower than a turn.
-
-    The iteration does not clip to the ranges: clipping piles solutions up at the joint stops
-    (an operator does not hold a joint at its stop for a tenth of the samples); solutions that
-    end outside the ranges are rejected instead, and other starts take their place."""
-    wrap = arm.revolute & (arm.ranges[:, 1] - arm.ranges[:, 0] < _TWO_PI)
-    if not np.any(wrap):
-        return q
-    q = q.copy()
-    q[:, wrap] = lo[wrap] + np.mod(q[:, wrap] - lo[wrap], _TWO_PI)
-    return q
-
-
-def _fk_with_jacobian(arm, errors, q, step):
-    """Positions (S, 3) and forward-difference Jacobian (S, 3, J) in one batched kinematics call."""
-    S, J = q.shape
-    batch = np.repeat(q[:, None, :], J + 1, axis=1)          # (S, J+1, J)
-    idx = np.arange(J)
-    batch[:, idx + 1, idx] += step
-    p = kinematics.positions(arm, batch.reshape(S * (J + 1), J), errors).reshape(S, J + 1, 3)
-    f = p[:, 0, :]
-    jac = (p[:, 1:, :] - f[:, None, :]).transpose(0, 2, 1) / step   # (S, 3, J)
-    return f, jac
-
-
-def _lm(arm, errors, targets, q, lo, tol_mm, max_iter):
-    """Levenberg-Marquardt for all rows at once. Returns readings and residual norms."""
-    S, J = q.shape
-    scale = _column_scale(arm)
-    step = np.where(arm.revolute, 1e-7, 1e-5)
-    max_du = 0.5 * arm.reach_mm                      # at most ~0.5 rad per step
-    f, jac = _fk_with_jacobian(arm, errors, q, step)
-    err = np.linalg.norm(targets - f, axis=1)
-    mu = np.full(S, 1e-3)
-    active = np.flatnonzero(err >= tol_mm)
-    for _ in range(max_iter):
-        if active.size == 0:
-            break
-        qa, ea = q[active], targets[active] - f[active]
-        Ju = jac[active] / scale                    # (A, 3, J), d p / d u
-        if J >= 3:      # minimum-norm damped step: du = Ju^T (Ju Ju^T + mu I)^-1 e
-            A = Ju @ Ju.transpose(0, 2, 1) + mu[active, None, None] * np.eye(3)
-            y = np.linalg.solve(A, ea[:, :, None])
-            du = (Ju.transpose(0, 2, 1) @ y)[:, :, 0]
-        else:           # J < 3: (Ju^T Ju + mu I) du = Ju^T e
-            A = Ju.transpose(0, 2, 1) @ Ju + mu[active, None, None] * np.eye(J)
-            du = np.linalg.solve(A, (Ju.transpose(0, 2, 1) @ ea[:, :, None]))[:, :, 0]
-        norm = np.linalg.norm(du, axis=1)
-        du *= np.minimum(1.0, max_du / np.maximum(norm, 1e-300))[:, None]
-        q_new = _wrap(arm, qa + du / scale, lo)
-        f_new, jac_new = _fk_with_jacobian(arm, errors, q_new, step)
-        err_new = np.linalg.norm(targets[active] - f_new, axis=1)
-        better = err_new < err[active]
-        acc = active[better]
-        q[acc], f[acc], jac[acc], err[acc] = q_new[better], f_new[better], jac_new[better], err_new[better]
-        mu[acc] = np.maximum(mu[acc] * 0.2, 1e-12)
-        rej = active[~better]
-        mu[rej] *= 10.0
-        # Stop rows that converged or whose damping shows they are stuck (unreachable target).
-        active = active[(err[active] >= tol_mm) & (mu[active] < 1e8)]
-    return q, err
-
-
 def solve_ik(arm: ArmModel, errors, targets_mm: np.ndarray, rng: np.random.Generator,
              n_starts: int = 3, *, tol_mm: float = IK_TOL_MM, max_iter: int = 100,
              margin=0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -305,15 +246,25 @@ def solve_ik(arm: ArmModel, errors, targets_mm: np.ndarray, rng: np.random.Gener
     if M == 0:
         return np.zeros((0, J)), np.zeros(0, dtype=bool)
     q0 = rng.uniform(lo, hi, size=(M * n, J))
-    tt = np.repeat(t, n, axis=0)
-    q, err = _lm(arm, errors, tt, q0, lo, tol_mm, max_iter)
-    inside = np.all((q >= lo) & (q <= hi), axis=1)
-    ok = (err < tol_mm) & inside
-    ok = ok.reshape(M, n)
-    found = ok.any(axis=1)
-    first = np.argmax(ok, axis=1)
-    out = q.reshape(M, n, J)[np.arange(M), first].copy()
-    out[~found] = np.nan
+    return _first_solutions(arm, errors, t, q0.reshape(M, n, J), lo, hi, tol_mm, max_iter)
+
+
+def _first_solutions(arm, errors, targets, q0, lo, hi, tol_mm, max_iter):
+    """The numba twin of `reference.ik_first_solution`: per target, the LM of `_lm` from its
+    starts in order, stopped at the first that converges inside the ranges (the answer is the
+    same as solving every start and taking the first success; most targets need one)."""
+    M, _, J = q0.shape
+    consts = np.empty((1, J, 12))
+    table = np.asarray(errors, dtype=np.float64).reshape(1, 5 * J)
+    _kernels.population_constants(np.ascontiguousarray(arm.nominal.ravel()), np.ascontiguousarray(table), consts)
+    wrap = (arm.revolute & (arm.ranges[:, 1] - arm.ranges[:, 0] < _TWO_PI)).astype(np.int64)
+    out = np.empty((M, J))
+    found = np.zeros(M, dtype=np.bool_)
+    _kernels.ik_first_solution(np.ascontiguousarray(targets, dtype=np.float64), np.ascontiguousarray(q0),
+                               kinematics.joint_types(arm), consts[0], np.ascontiguousarray(arm.tool_mm, dtype=np.float64),
+                               _column_scale(arm), np.where(arm.revolute, 1e-7, 1e-5), np.ascontiguousarray(lo),
+                               np.ascontiguousarray(hi), wrap, 0.5 * arm.reach_mm, float(tol_mm), int(max_iter),
+                               out, found)
     return out, found
 
 
