@@ -218,8 +218,8 @@ def objective_population(trig_t, jtype, nominal, errors, tool, group_start, pair
 # The samples (sorted by group) are cut into fixed "pieces": consecutive samples of one group,
 # at most PIECE of them (objective.py). The piece partition depends on the design only, never on
 # the thread count. Each parallel iteration handles one piece and writes its own slot; the
-# final reduction over pieces runs sequentially in piece order (`qr_reduce`, and the group
-# sums in objective.py), so the result is the same bit for bit on any number of threads.
+# final reduction over pieces runs sequentially in piece order (`qr_reduce_groups`, and the
+# group sums in objective.py), so the result is the same bit for bit on any number of threads.
 # These kernels are strict IEEE (no fastmath): their differences of positions are central
 # differences with steps of 1e-3 mm / 1e-6 rad, where a reordered sum would show.
 
@@ -278,37 +278,6 @@ def _chain_block(trig_t, jtype, C, tool, b, nb, xs, ys, zs):
                 zs[k] = c6 * x + c7 * y + c8 * z + t2 + cq[b + k]
 
 
-@njit(cache=True, parallel=True)
-def piece_sums(trig_t, jtype, consts, tool, piece_start, block, out):
-    """Sums of the probe positions over the samples of every piece, for every individual.
-
-    trig_t (J, 2, N) sorted by group; consts (P, J, 12); piece_start (NP+1,); block (B,) gives
-    the sample block length only; out (NP, P, 3)."""
-    NP = piece_start.shape[0] - 1
-    P = consts.shape[0]
-    B = block.shape[0]
-    for p in prange(NP):
-        xs = np.empty(B)
-        ys = np.empty(B)
-        zs = np.empty(B)
-        s0 = piece_start[p]
-        s1 = piece_start[p + 1]
-        for i in range(P):
-            sx = 0.0
-            sy = 0.0
-            sz = 0.0
-            for b in range(s0, s1, B):
-                nb = min(B, s1 - b)
-                _chain_block(trig_t, jtype, consts[i], tool, b, nb, xs, ys, zs)
-                for k in range(nb):
-                    sx += xs[k]
-                    sy += ys[k]
-                    sz += zs[k]
-            out[p, i, 0] = sx
-            out[p, i, 1] = sy
-            out[p, i, 2] = sz
-
-
 @njit(cache=True)
 def qr_merge(R, Wt, m):
     """Householder QR of [R; W] in place: R (c, c) upper triangular becomes the R factor of the
@@ -335,83 +304,6 @@ def qr_merge(R, Wt, m):
             for i in range(m):
                 Wt[k, i] -= f * Wt[j, i]
         R[j, j] = beta
-
-
-@njit(cache=True, parallel=True)
-def piece_qr(trig_t, jtype, consts, tool, inv2h, cents, piece_start, piece_group, n_nuis,
-             with_resid, block, out_R, out_move):
-    """R factor, per piece, of the rows [omega x e_r (n_nuis = 0 or 3 columns) | d e_r / d E_k
-    (nc columns, central differences) | e_r (with_resid: 1 column)], three rows per sample; and
-    the sums over the piece of |d p_r / d E_k|^2 (nc,).
-
-    consts (1 + 2 nc, J, 12): individual 0 is the base point, 1 + 2k / 2 + 2k are E +- h_k;
-    inv2h (nc,) = 1 / (2 h_k); cents (G, 1 + 2 nc, 3) the groups' centroids for every
-    individual; out_R (NP, c, c), c = n_nuis + nc + with_resid; out_move (NP, nc)."""
-    NP = piece_start.shape[0] - 1
-    P = consts.shape[0]
-    nc = (P - 1) // 2
-    B = block.shape[0]
-    c = n_nuis + nc + with_resid
-    for p in prange(NP):
-        pos = np.empty((P, 3, B))
-        Wt = np.empty((c, 3 * B))
-        R = out_R[p]
-        R[:, :] = 0.0
-        mv = out_move[p]
-        mv[:] = 0.0
-        g = piece_group[p]
-        s0 = piece_start[p]
-        s1 = piece_start[p + 1]
-        for b in range(s0, s1, B):
-            nb = min(B, s1 - b)
-            for i in range(P):
-                _chain_block(trig_t, jtype, consts[i], tool, b, nb, pos[i, 0], pos[i, 1], pos[i, 2])
-            for k in range(nb):
-                ex = pos[0, 0, k] - cents[g, 0, 0]
-                ey = pos[0, 1, k] - cents[g, 0, 1]
-                ez = pos[0, 2, k] - cents[g, 0, 2]
-                r = 3 * k
-                if n_nuis == 3:
-                    # x^ x e = (0, -ez, ey), y^ x e = (ez, 0, -ex), z^ x e = (-ey, ex, 0)
-                    Wt[0, r] = 0.0
-                    Wt[0, r + 1] = -ez
-                    Wt[0, r + 2] = ey
-                    Wt[1, r] = ez
-                    Wt[1, r + 1] = 0.0
-                    Wt[1, r + 2] = -ex
-                    Wt[2, r] = -ey
-                    Wt[2, r + 1] = ex
-                    Wt[2, r + 2] = 0.0
-                for q in range(nc):
-                    ip = 1 + 2 * q
-                    im = 2 + 2 * q
-                    m2 = 0.0
-                    for a in range(3):
-                        rp = pos[ip, a, k] - cents[g, ip, a]
-                        rm = pos[im, a, k] - cents[g, im, a]
-                        Wt[n_nuis + q, r + a] = (rp - rm) * inv2h[q]
-                        dp = (pos[ip, a, k] - pos[im, a, k]) * inv2h[q]
-                        m2 += dp * dp
-                    mv[q] += m2
-                if with_resid == 1:
-                    Wt[c - 1, r] = ex
-                    Wt[c - 1, r + 1] = ey
-                    Wt[c - 1, r + 2] = ez
-            qr_merge(R, Wt, 3 * nb)
-
-
-@njit(cache=True)
-def qr_reduce(piece_R, piece_owner, out):
-    """Stack the pieces' R factors owner by owner, in piece order (sequential: the reduction
-    order is fixed). piece_R (NP, c, c), piece_owner (NP,) in 0..O-1, out (O, c, c)."""
-    c = piece_R.shape[1]
-    out[:, :, :] = 0.0
-    Wt = np.empty((c, c))
-    for p in range(piece_R.shape[0]):
-        for i in range(c):
-            for k in range(c):
-                Wt[k, i] = piece_R[p, i, k]
-        qr_merge(out[piece_owner[p]], Wt, c)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -587,3 +479,244 @@ def ik_first_solution(targets, q0, jtype, C, tool, scale, step, lo, hi, wrap, ma
         if not out_found[m]:
             for j in range(J):
                 out_q[m, j] = np.nan
+
+
+@njit(cache=True, parallel=True)
+def piece_jacobian(trig_t, jtype, consts, col_joint, tool, inv2h, piece_start, piece_group, group_start,
+                   n_nuis, with_resid, block, out_R, out_sum, out_origin, out_move):
+    """One pass per piece: the R factor of the rows [1_x 1_y 1_z | omega x (p_r - o) (n_nuis) |
+    (p_r(E + h_k) - p_r(E - h_k)) / 2 h_k (nc) | p_r - o (with_resid)], three rows per sample
+    (x, y, z), o the base position of the group's first sample. The three indicator columns
+    centre every other column per group and coordinate inside the QR: the trailing block of
+    the group's R (after merging its pieces) is the R factor of the centred rows, i.e. of
+    [omega x e_r | d e_r / d E_k | e_r] with e_r = p_r - c_g (`qr_reduce_groups`).
+
+    Positions of the perturbed individuals: E + h_k changes the constants C_j of one joint
+    j = col_joint[k] only, so p = G_j (C'_j X_j) with the head G_j = T_1 .. T_(j-1) M_j and the
+    tail X_j = C_(j+1) M_(j+1) .. t of the base individual, computed once per sample.
+
+    consts (1 + 2 nc, J, 12) (0 the base, 1 + 2k / 2 + 2k at E +- h_k); out_R (NP, c3, c3),
+    c3 = 3 + n_nuis + nc + with_resid; out_sum (NP, P, 3) sums of p - o per individual;
+    out_origin (NP, 3) o; out_move (NP, nc) sums of |d p / d E_k|^2."""
+    NP = piece_start.shape[0] - 1
+    P = consts.shape[0]
+    nc = (P - 1) // 2
+    J = jtype.shape[0]
+    B = block.shape[0]
+    c3 = 3 + n_nuis + nc + with_resid
+    C0 = consts[0]
+    for p in prange(NP):
+        X = np.empty((J, 3, B))       # X[j]: the point C_j acts on (tail after joint j)
+        G = np.empty((J, 12, B))      # G[j]: head up to and including M_j (R row-major, t)
+        px = np.empty(B)
+        py = np.empty(B)
+        pz = np.empty(B)
+        Wt = np.empty((c3, 3 * B))
+        R = out_R[p]
+        R[:, :] = 0.0
+        sm = out_sum[p]
+        sm[:, :] = 0.0
+        mv = out_move[p]
+        mv[:] = 0.0
+        g = piece_group[p]
+        _chain_block(trig_t, jtype, C0, tool, group_start[g], 1, px, py, pz)
+        ox = px[0]
+        oy = py[0]
+        oz = pz[0]
+        out_origin[p, 0] = ox
+        out_origin[p, 1] = oy
+        out_origin[p, 2] = oz
+        s0 = piece_start[p]
+        s1 = piece_start[p + 1]
+        for b in range(s0, s1, B):
+            nb = min(B, s1 - b)
+            # tails, joint J-1 down to 0: the base chain of `_chain_block`, keeping X_j
+            for k in range(nb):
+                px[k] = tool[0]
+                py[k] = tool[1]
+                pz[k] = tool[2]
+            for j in range(J - 1, -1, -1):
+                for k in range(nb):
+                    X[j, 0, k] = px[k]
+                    X[j, 1, k] = py[k]
+                    X[j, 2, k] = pz[k]
+                cq = trig_t[j, 0]
+                sq = trig_t[j, 1]
+                for k in range(nb):
+                    x = px[k]
+                    y = py[k]
+                    z = pz[k]
+                    nx = C0[j, 0] * x + C0[j, 1] * y + C0[j, 2] * z + C0[j, 9]
+                    ny = C0[j, 3] * x + C0[j, 4] * y + C0[j, 5] * z + C0[j, 10]
+                    nz = C0[j, 6] * x + C0[j, 7] * y + C0[j, 8] * z + C0[j, 11]
+                    if jtype[j] == REVOLUTE:
+                        c = cq[b + k]
+                        s = sq[b + k]
+                        px[k] = c * nx - s * ny
+                        py[k] = s * nx + c * ny
+                        pz[k] = nz
+                    else:
+                        px[k] = nx
+                        py[k] = ny
+                        pz[k] = nz + cq[b + k]
+            # heads: G_0 = M_0, G_(j+1) = G_j C_j M_(j+1)
+            for j in range(J):
+                cq = trig_t[j, 0]
+                sq = trig_t[j, 1]
+                for k in range(nb):
+                    if j == 0:
+                        r0, r1, r2, r3, r4, r5, r6, r7, r8 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+                        t0, t1, t2 = 0.0, 0.0, 0.0
+                    else:
+                        Cp = C0[j - 1]
+                        a0 = G[j - 1, 0, k]
+                        a1 = G[j - 1, 1, k]
+                        a2 = G[j - 1, 2, k]
+                        a3 = G[j - 1, 3, k]
+                        a4 = G[j - 1, 4, k]
+                        a5 = G[j - 1, 5, k]
+                        a6 = G[j - 1, 6, k]
+                        a7 = G[j - 1, 7, k]
+                        a8 = G[j - 1, 8, k]
+                        r0 = a0 * Cp[0] + a1 * Cp[3] + a2 * Cp[6]
+                        r1 = a0 * Cp[1] + a1 * Cp[4] + a2 * Cp[7]
+                        r2 = a0 * Cp[2] + a1 * Cp[5] + a2 * Cp[8]
+                        r3 = a3 * Cp[0] + a4 * Cp[3] + a5 * Cp[6]
+                        r4 = a3 * Cp[1] + a4 * Cp[4] + a5 * Cp[7]
+                        r5 = a3 * Cp[2] + a4 * Cp[5] + a5 * Cp[8]
+                        r6 = a6 * Cp[0] + a7 * Cp[3] + a8 * Cp[6]
+                        r7 = a6 * Cp[1] + a7 * Cp[4] + a8 * Cp[7]
+                        r8 = a6 * Cp[2] + a7 * Cp[5] + a8 * Cp[8]
+                        t0 = a0 * Cp[9] + a1 * Cp[10] + a2 * Cp[11] + G[j - 1, 9, k]
+                        t1 = a3 * Cp[9] + a4 * Cp[10] + a5 * Cp[11] + G[j - 1, 10, k]
+                        t2 = a6 * Cp[9] + a7 * Cp[10] + a8 * Cp[11] + G[j - 1, 11, k]
+                    if jtype[j] == REVOLUTE:   # times Rz(q): columns 0, 1 turn
+                        c = cq[b + k]
+                        s = sq[b + k]
+                        G[j, 0, k] = r0 * c + r1 * s
+                        G[j, 1, k] = r1 * c - r0 * s
+                        G[j, 2, k] = r2
+                        G[j, 3, k] = r3 * c + r4 * s
+                        G[j, 4, k] = r4 * c - r3 * s
+                        G[j, 5, k] = r5
+                        G[j, 6, k] = r6 * c + r7 * s
+                        G[j, 7, k] = r7 * c - r6 * s
+                        G[j, 8, k] = r8
+                        G[j, 9, k] = t0
+                        G[j, 10, k] = t1
+                        G[j, 11, k] = t2
+                    else:                      # times Tz(q)
+                        q = cq[b + k]
+                        G[j, 0, k] = r0
+                        G[j, 1, k] = r1
+                        G[j, 2, k] = r2
+                        G[j, 3, k] = r3
+                        G[j, 4, k] = r4
+                        G[j, 5, k] = r5
+                        G[j, 6, k] = r6
+                        G[j, 7, k] = r7
+                        G[j, 8, k] = r8
+                        G[j, 9, k] = t0 + r2 * q
+                        G[j, 10, k] = t1 + r5 * q
+                        G[j, 11, k] = t2 + r8 * q
+            # rows
+            for k in range(nb):
+                r = 3 * k
+                for a in range(3):
+                    Wt[0, r + a] = 0.0
+                    Wt[1, r + a] = 0.0
+                    Wt[2, r + a] = 0.0
+                    Wt[a, r + a] = 1.0
+                ex = px[k] - ox
+                ey = py[k] - oy
+                ez = pz[k] - oz
+                sm[0, 0] += ex
+                sm[0, 1] += ey
+                sm[0, 2] += ez
+                if n_nuis == 3:
+                    Wt[3, r] = 0.0
+                    Wt[3, r + 1] = -ez
+                    Wt[3, r + 2] = ey
+                    Wt[4, r] = ez
+                    Wt[4, r + 1] = 0.0
+                    Wt[4, r + 2] = -ex
+                    Wt[5, r] = -ey
+                    Wt[5, r + 1] = ex
+                    Wt[5, r + 2] = 0.0
+                if with_resid == 1:
+                    Wt[c3 - 1, r] = ex
+                    Wt[c3 - 1, r + 1] = ey
+                    Wt[c3 - 1, r + 2] = ez
+            for qc in range(nc):
+                j = col_joint[qc]
+                Cp = consts[1 + 2 * qc, j]
+                Cm = consts[2 + 2 * qc, j]
+                col = 3 + n_nuis + qc
+                m2 = 0.0
+                for k in range(nb):
+                    x = X[j, 0, k]
+                    y = X[j, 1, k]
+                    z = X[j, 2, k]
+                    g0 = G[j, 0, k]
+                    g1 = G[j, 1, k]
+                    g2 = G[j, 2, k]
+                    g3 = G[j, 3, k]
+                    g4 = G[j, 4, k]
+                    g5 = G[j, 5, k]
+                    g6 = G[j, 6, k]
+                    g7 = G[j, 7, k]
+                    g8 = G[j, 8, k]
+                    ux = Cp[0] * x + Cp[1] * y + Cp[2] * z + Cp[9]
+                    uy = Cp[3] * x + Cp[4] * y + Cp[5] * z + Cp[10]
+                    uz = Cp[6] * x + Cp[7] * y + Cp[8] * z + Cp[11]
+                    ppx = g0 * ux + g1 * uy + g2 * uz + G[j, 9, k]
+                    ppy = g3 * ux + g4 * uy + g5 * uz + G[j, 10, k]
+                    ppz = g6 * ux + g7 * uy + g8 * uz + G[j, 11, k]
+                    ux = Cm[0] * x + Cm[1] * y + Cm[2] * z + Cm[9]
+                    uy = Cm[3] * x + Cm[4] * y + Cm[5] * z + Cm[10]
+                    uz = Cm[6] * x + Cm[7] * y + Cm[8] * z + Cm[11]
+                    pmx = g0 * ux + g1 * uy + g2 * uz + G[j, 9, k]
+                    pmy = g3 * ux + g4 * uy + g5 * uz + G[j, 10, k]
+                    pmz = g6 * ux + g7 * uy + g8 * uz + G[j, 11, k]
+                    sm[1 + 2 * qc, 0] += ppx - ox
+                    sm[1 + 2 * qc, 1] += ppy - oy
+                    sm[1 + 2 * qc, 2] += ppz - oz
+                    sm[2 + 2 * qc, 0] += pmx - ox
+                    sm[2 + 2 * qc, 1] += pmy - oy
+                    sm[2 + 2 * qc, 2] += pmz - oz
+                    dx = (ppx - pmx) * inv2h[qc]
+                    dy = (ppy - pmy) * inv2h[qc]
+                    dz = (ppz - pmz) * inv2h[qc]
+                    Wt[col, 3 * k] = dx
+                    Wt[col, 3 * k + 1] = dy
+                    Wt[col, 3 * k + 2] = dz
+                    m2 += dx * dx + dy * dy + dz * dz
+                mv[qc] += m2
+            qr_merge(R, Wt, 3 * nb)
+
+
+@njit(cache=True)
+def qr_reduce_groups(piece_R, piece_group, group_owner, n_lead, out):
+    """Merge the pieces' R factors group by group (piece order), drop each group's first n_lead
+    rows and columns (its indicator columns: what remains is the R of the centred rows), and
+    merge those owner by owner (group order). Sequential: the reduction order is fixed.
+    piece_R (NP, c3, c3), piece_group (NP,) nondecreasing, group_owner (G,), out (O, c, c)."""
+    c3 = piece_R.shape[1]
+    c = c3 - n_lead
+    out[:, :, :] = 0.0
+    Rg = np.zeros((c3, c3))
+    Wt = np.empty((c3, c3))
+    Wc = np.empty((c, c))
+    NP = piece_R.shape[0]
+    for p in range(NP):
+        if p == 0 or piece_group[p] != piece_group[p - 1]:
+            Rg[:, :] = 0.0
+        for i in range(c3):
+            for k in range(c3):
+                Wt[k, i] = piece_R[p, i, k]
+        qr_merge(Rg, Wt, c3)
+        if p == NP - 1 or piece_group[p + 1] != piece_group[p]:
+            for i in range(c):
+                for k in range(c):
+                    Wc[k, i] = Rg[n_lead + i, n_lead + k]
+            qr_merge(out[group_owner[piece_group[p]]], Wc, c)

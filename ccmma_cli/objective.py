@@ -271,18 +271,21 @@ class Objective:
         d = self.design
         block = np.empty(BLOCK)
         NP = self._piece_group.size
-        sums = np.empty((NP, pop.shape[0], 3))
-        _kernels.piece_sums(self._trig_t, self._jtype, consts, self._tool, self._piece_start, block, sums)
-        cents = np.add.reduceat(sums, self._group_first_piece, axis=0) / d.group_count[:, None, None]
-        cents = np.ascontiguousarray(cents)
+        P = pop.shape[0]
         n_nuis = 3 if nuisance else 0
         c = n_nuis + nc + int(resid)
-        piece_R = np.empty((NP, c, c))
+        piece_R = np.empty((NP, 3 + c, 3 + c))
+        sums = np.empty((NP, P, 3))
+        origin = np.empty((NP, 3))
         move = np.empty((NP, nc))
-        _kernels.piece_qr(self._trig_t, self._jtype, consts, self._tool, 1.0 / (2.0 * h), cents,
-                          self._piece_start, self._piece_group, n_nuis, int(resid), block, piece_R, move)
+        _kernels.piece_jacobian(self._trig_t, self._jtype, consts, cols // 5, self._tool, 1.0 / (2.0 * h),
+                                self._piece_start, self._piece_group, d.group_start, n_nuis, int(resid), block,
+                                piece_R, sums, origin, move)
         R = np.empty((self._n_places, c, c))
-        _kernels.qr_reduce(piece_R, self._piece_place, R)
+        _kernels.qr_reduce_groups(piece_R, self._piece_group, self._group_place, 3, R)
+        # centroid = o + (sum over the group's pieces, in order) / n
+        gs = np.add.reduceat(sums, self._group_first_piece, axis=0)
+        cents = origin[self._group_first_piece][:, None, :] + gs / d.group_count[:, None, None]
         diff = cents[d.pair_a] - cents[d.pair_b]                       # (K, P, 3)
         ell = np.sqrt(np.sum(diff ** 2, axis=2)) - d.pair_dist_mm[:, None]
         rl = np.sqrt(d.pair_weight)[:, None] * ell                     # (K, P)

@@ -72,11 +72,22 @@ def test_qr_merge_and_reduce_match_numpy():
         _kernels.qr_merge(piece_R[p], Wt, rows.shape[0])
         np.testing.assert_allclose(_gram(piece_R[p]), rows.T @ rows, atol=1e-11)
     out = np.empty((1, 6, 6))
-    _kernels.qr_reduce(piece_R, np.zeros(3, dtype=np.int64), out)
+    # three pieces of one group, no leading columns to drop
+    _kernels.qr_reduce_groups(piece_R, np.zeros(3, dtype=np.int64), np.zeros(1, dtype=np.int64), 0, out)
     want = np.linalg.qr(A, mode="r")
     np.testing.assert_allclose(np.abs(out[0]), np.abs(want), atol=1e-11)
     assert np.allclose(np.tril(out[0], -1), 0.0)
     assert abs(out[0][4, 4]) < 1e-12 * abs(out[0][0, 0])
+    # two groups of one owner, each with a leading ones column: the trailing blocks are the R
+    # factors of the group-centred rows, stacked
+    B = np.column_stack([np.ones(90), A[:, :4]])
+    piece_R = np.zeros((3, 5, 5))
+    for p, rows in enumerate(np.split(B, [40, 75])):
+        _kernels.qr_merge(piece_R[p], np.ascontiguousarray(rows.T), rows.shape[0])
+    out = np.empty((1, 4, 4))
+    _kernels.qr_reduce_groups(piece_R, np.array([0, 0, 1]), np.zeros(2, dtype=np.int64), 1, out)
+    Ac = np.vstack([A[:75, :4] - A[:75, :4].mean(axis=0), A[75:, :4] - A[75:, :4].mean(axis=0)])
+    np.testing.assert_allclose(_gram(out[0]), Ac.T @ Ac, atol=1e-10)
 
 
 def test_rank_analysis_on_small_matrices_equals_the_full_jacobian(compact):
