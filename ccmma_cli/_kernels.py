@@ -720,3 +720,41 @@ def qr_reduce_groups(piece_R, piece_group, group_owner, n_lead, out):
                 for k in range(c):
                     Wc[k, i] = Rg[n_lead + i, n_lead + k]
             qr_merge(out[group_owner[piece_group[p]]], Wc, c)
+
+
+@njit(cache=True, parallel=True)
+def positions_pieces(trig_t, jtype, C, tool, piece_start, block, out):
+    """Probe positions of the sorted samples for one individual's constants C (J, 12), piece by
+    piece in parallel (each piece writes its own rows): out (N, 3)."""
+    NP = piece_start.shape[0] - 1
+    B = block.shape[0]
+    for p in prange(NP):
+        xs = np.empty(B)
+        ys = np.empty(B)
+        zs = np.empty(B)
+        for b in range(piece_start[p], piece_start[p + 1], B):
+            nb = min(B, piece_start[p + 1] - b)
+            _chain_block(trig_t, jtype, C, tool, b, nb, xs, ys, zs)
+            for k in range(nb):
+                out[b + k, 0] = xs[k]
+                out[b + k, 1] = ys[k]
+                out[b + k, 2] = zs[k]
+
+
+@njit(cache=True, parallel=True)
+def trig_joint_major(readings, order, jtype, out):
+    """readings (N, J) mm / rad, order (N,) -> out (J, 2, N): (cos q, sin q) of revolute
+    columns, (q, 0) of prismatic ones, of sample order[n] in slot n."""
+    N = order.shape[0]
+    J = jtype.shape[0]
+    for c in prange((N + 4095) // 4096):
+        for n in range(4096 * c, min(N, 4096 * c + 4096)):
+            r = order[n]
+            for j in range(J):
+                q = readings[r, j]
+                if jtype[j] == REVOLUTE:
+                    out[j, 0, n] = np.cos(q)
+                    out[j, 1, n] = np.sin(q)
+                else:
+                    out[j, 0, n] = q
+                    out[j, 1, n] = 0.0

@@ -27,19 +27,14 @@ def reading_trig(arm: ArmModel, readings: np.ndarray) -> np.ndarray:
 def reading_trig_t(arm: ArmModel, readings: np.ndarray, order=None) -> np.ndarray:
     """The same values joint-major, (J, 2, N) C-contiguous, of the samples in `order` (default
     all, as given): one joint's values contiguous over samples, as the objective kernel reads
-    them. One pass per joint column (no fancy-indexed assignment over the whole array)."""
+    them. One kernel pass (numpy twin: `reference.reading_trig_t`)."""
     q = np.asarray(readings, dtype=np.float64)
     if q.ndim != 2 or q.shape[1] != arm.n_joints:
         raise CcmmaError(f"readings must have shape (N, {arm.n_joints}), got {q.shape}",
                          field="readings")
-    qt = np.ascontiguousarray((q if order is None else q[order]).T)      # (J, N)
-    out = np.zeros((arm.n_joints, 2, qt.shape[1]))
-    for j in range(arm.n_joints):
-        if arm.revolute[j]:
-            np.cos(qt[j], out=out[j, 0])
-            np.sin(qt[j], out=out[j, 1])
-        else:
-            out[j, 0] = qt[j]
+    order = np.arange(q.shape[0]) if order is None else np.asarray(order, dtype=np.int64)
+    out = np.empty((arm.n_joints, 2, order.shape[0]))
+    _kernels.trig_joint_major(np.ascontiguousarray(q), np.ascontiguousarray(order), joint_types(arm), out)
     return out
 
 

@@ -16,6 +16,7 @@ from ccmma_cli import _kernels
 from ccmma_cli.arm import ArmModel
 from ccmma_cli.errors import CalibrationError
 from ccmma_cli.kinematics import as_population, joint_types, positions_population, reading_trig_t
+from ccmma_cli.session import group_keys
 
 BLOCK = 128  # samples pushed through the chain together in the kernel (measured: 64-128 best)
 PIECE = 4096  # samples of one group per parallel work item of the Jacobian kernels (fixed partition)
@@ -105,11 +106,8 @@ def make_design(hole, placement, board_positions_mm) -> Design:
     placement = np.asarray(placement, dtype=np.int64)
     board = np.asarray(board_positions_mm, dtype=np.float64)
     # one integer key per (placement, hole), sorted stably: the order of
-    # lexsort((index, hole, placement)) without np.unique(axis=0), which sorts rows as records
-    # (1.4 s for 200,000 samples)
-    places, p_rank = np.unique(placement, return_inverse=True)
-    holes, h_rank = np.unique(hole, return_inverse=True)
-    key = p_rank.ravel().astype(np.int64) * max(holes.size, 1) + h_rank.ravel()
+    # lexsort((index, hole, placement)) without np.unique(axis=0)
+    key, places, holes = group_keys(placement, hole)
     order = np.argsort(key, kind="stable")
     ks = key[order]
     first = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]])) if ks.size else np.zeros(0, np.int64)
@@ -334,10 +332,19 @@ class Objective:
         pop = as_population(self.arm, errors)
         if pop.shape[0] != 1:
             raise ValueError("stats() takes one error vector")
-        pos = self.positions(pop)[0]
         d = self.design
-        cents = np.add.reduceat(pos[d.order], d.group_start[:-1], axis=0) / d.group_count[:, None]
-        pos_err = np.linalg.norm(pos - cents[d.labels], axis=1)
+        consts = np.empty((1, self.arm.n_joints, 12))
+        _kernels.population_constants(self._nominal, pop, consts)
+        srt = np.empty((self.n_samples, 3))          # positions in group order
+        _kernels.positions_pieces(self._trig_t, self._jtype, consts[0], self._tool, self._piece_start,
+                                  np.empty(BLOCK), srt)
+        cents = np.add.reduceat(srt, d.group_start[:-1], axis=0) / d.group_count[:, None]
+        err = np.linalg.norm(srt - np.repeat(cents, d.group_count, axis=0), axis=1)
+        pos = np.empty_like(srt)
+        pos[d.order] = srt
+        del srt
+        pos_err = np.empty_like(err)
+        pos_err[d.order] = err
         ell = np.linalg.norm(cents[d.pair_a] - cents[d.pair_b], axis=1) - d.pair_dist_mm
         F = float(np.sum(pos_err ** 2) + np.sum(d.pair_weight * ell ** 2))
         return ErrorStats(position=Summary.of(pos_err), length=Summary.of(ell),

@@ -222,3 +222,15 @@ def ik_first_solution(targets, q0, revolute, nominal, errors, tool_mm, scale, st
                 out[m], found[m] = q, True
                 break
     return out, found
+
+
+def reading_trig_t(readings, revolute, order):
+    """The twin of `_kernels.trig_joint_major`: (J, 2, N) of the samples in `order`."""
+    q = np.asarray(readings, dtype=float)[order]
+    out = np.zeros((q.shape[1], 2, q.shape[0]))
+    for j in range(q.shape[1]):
+        if revolute[j]:
+            out[j, 0], out[j, 1] = np.cos(q[:, j]), np.sin(q[:, j])
+        else:
+            out[j, 0] = q[:, j]
+    return out

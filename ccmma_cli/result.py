@@ -26,7 +26,7 @@ from ccmma_cli.arm import FIELDS, errors_to_list
 from ccmma_cli.atomic import atomic_outputs, check_writable
 from ccmma_cli.calibration import Calibration
 from ccmma_cli.errors import CalibrationError
-from ccmma_cli.session import Session
+from ccmma_cli.session import Session, group_keys
 
 CALIBRATION_FORMAT = "ccmma-calibration"
 CALIBRATION_FORMAT_VERSION = 1
@@ -118,7 +118,7 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
             "samples": session.n_samples,
             "samples_used": int(cal.used.sum()),
             "placements": int(np.unique(session.placement).size),
-            "holes": int(np.unique(np.stack([session.placement, session.hole], 1), axis=0).shape[0]),
+            "holes": int(np.unique(group_keys(session.placement, session.hole)[0]).size),
             "hole_pairs": int(cal.after.length.count),
         },
         "arm_config": cal.arm.to_dict(),

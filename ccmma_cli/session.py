@@ -314,9 +314,20 @@ def _check_finite(values: np.ndarray, path: str, field_name: str, what: str,
                            fix=fix)
 
 
+def group_keys(placement, hole) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(key (N,) int64, placements, holes): one integer per (placement, hole) whose order is
+    the lexicographic order of the pairs; pair of key k = (placements[k // H], holes[k % H]),
+    H = holes.size. Instead of np.unique(axis=0), which sorts rows as records (1.5 s for 10^6)."""
+    places, p_rank = np.unique(np.asarray(placement), return_inverse=True)
+    holes, h_rank = np.unique(np.asarray(hole), return_inverse=True)
+    return p_rank.ravel().astype(np.int64) * max(holes.size, 1) + h_rank.ravel(), places, holes
+
+
 def check_samples_per_hole(placement: np.ndarray, hole: np.ndarray, path: str, field_name: str) -> None:
     """Refuse a hole (of a placement) with fewer than MIN_SAMPLES_PER_HOLE samples."""
-    pairs, counts = np.unique(np.stack([placement, hole], axis=1), axis=0, return_counts=True)
+    key, places, holes = group_keys(placement, hole)
+    uk, counts = np.unique(key, return_counts=True)
+    pairs = np.stack([places[uk // max(holes.size, 1)], holes[uk % max(holes.size, 1)]], axis=1)
     few = np.flatnonzero(counts < MIN_SAMPLES_PER_HOLE)
     if few.size:
         p, h = (int(v) for v in pairs[few[0]])
