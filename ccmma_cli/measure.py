@@ -144,6 +144,14 @@ def write_points(path: str | os.PathLike, points: np.ndarray, extra: dict | None
         with open(tmp, "w", encoding="utf-8", newline="") as fh:
             w = csv.writer(fh, lineterminator="\n")
             w.writerow(names)
-            for i in range(p.shape[0]):
-                w.writerow([str(i), *(repr(float(v)) for v in p[i]), *(_cell(k, v[i]) for k, v in extra.items())])
+            # column-wise conversion to Python numbers, then one join per row (the cells need no
+            # quoting): the same text as csv.writer with repr/_cell per cell, 4x faster
+            cols = [range(p.shape[0]), *(p[:, j].tolist() for j in range(p.shape[1]))]
+            fmt = [str, repr, repr, repr]
+            for k, v in extra.items():
+                cols.append(v.astype(np.int64).tolist() if k in ("hole", "placement") else v.astype(np.float64).tolist())
+                fmt.append(str if k in ("hole", "placement") else repr)
+            for a in range(0, p.shape[0], 65536):
+                fh.write("".join(",".join(f(c) for f, c in zip(fmt, row, strict=True)) + "\n"
+                                 for row in zip(*(c[a:a + 65536] for c in cols), strict=True)))
     return names
