@@ -20,7 +20,7 @@ from ccmma_cli.session import group_keys
 
 BLOCK = 128  # samples pushed through the chain together in the kernel (measured: 64-128 best)
 PIECE = 4096  # samples of one group per parallel work item of the Jacobian kernels (fixed partition)
-SEARCH_SAMPLES = 50_000  # the global search of a larger session runs on a stratified subset
+SEARCH_SAMPLES = 20_000  # the global search of a larger session runs on a stratified subset (DESIGN.md, Scale)
 
 
 @dataclass(frozen=True, eq=False)
