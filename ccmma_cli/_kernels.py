@@ -232,6 +232,56 @@ def population_constants(nominal, errors, out):
 
 
 @njit(cache=True)
+def constant_derivatives(nominal, errors, columns, out):
+    """out (nc, 12): d C_j / d E_k for every listed parameter k = 5 j + field (l d alpha beta
+    theta), C_j = Rz(theta) Tz(d) Tx(l) Rx(alpha) Ry(beta) as in `_joint_constants`."""
+    for q in range(columns.shape[0]):
+        k = columns[q]
+        j = k // 5
+        f = k - 5 * j
+        l = nominal[5 * j] + errors[5 * j]
+        a = nominal[5 * j + 2] + errors[5 * j + 2]
+        b = nominal[5 * j + 3] + errors[5 * j + 3]
+        th = nominal[5 * j + 4] + errors[5 * j + 4]
+        ct, st = np.cos(th), np.sin(th)
+        ca, sa = np.cos(a), np.sin(a)
+        cb, sb = np.cos(b), np.sin(b)
+        o = out[q]
+        o[:] = 0.0
+        if f == 0:      # l
+            o[9] = ct
+            o[10] = st
+        elif f == 1:    # d
+            o[11] = 1.0
+        elif f == 2:    # alpha
+            o[0] = -st * ca * sb
+            o[1] = st * sa
+            o[2] = st * ca * cb
+            o[3] = ct * ca * sb
+            o[4] = -ct * sa
+            o[5] = -ct * ca * cb
+            o[6] = sa * sb
+            o[7] = ca
+            o[8] = -sa * cb
+        elif f == 3:    # beta
+            o[0] = -ct * sb - st * sa * cb
+            o[2] = ct * cb - st * sa * sb
+            o[3] = -st * sb + ct * sa * cb
+            o[5] = st * cb + ct * sa * sb
+            o[6] = -ca * cb
+            o[8] = -ca * sb
+        else:           # theta
+            o[0] = -st * cb - ct * sa * sb
+            o[1] = -ct * ca
+            o[2] = -st * sb + ct * sa * cb
+            o[3] = ct * cb - st * sa * sb
+            o[4] = -st * ca
+            o[5] = ct * sb + st * sa * cb
+            o[9] = -l * st
+            o[10] = l * ct
+
+
+@njit(cache=True)
 def _chain_block(trig_t, jtype, C, tool, b, nb, xs, ys, zs):
     """Probe positions of sorted samples b .. b+nb-1 for one individual's constants C into
     xs/ys/zs[:nb], joint by joint (the arithmetic of `_probe`, in the same order)."""
@@ -482,25 +532,25 @@ def ik_first_solution(targets, q0, jtype, C, tool, scale, step, lo, hi, wrap, ma
 
 
 @njit(cache=True, parallel=True)
-def piece_jacobian(trig_t, jtype, consts, col_joint, tool, inv2h, piece_start, piece_group, group_start,
+def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, piece_start, piece_group, group_start,
                    n_nuis, with_resid, block, out_R, out_sum, out_origin, out_move):
     """One pass per piece: the R factor of the rows [1_x 1_y 1_z | omega x (p_r - o) (n_nuis) |
-    (p_r(E + h_k) - p_r(E - h_k)) / 2 h_k (nc) | p_r - o (with_resid)], three rows per sample
-    (x, y, z), o the base position of the group's first sample. The three indicator columns
-    centre every other column per group and coordinate inside the QR: the trailing block of
-    the group's R (after merging its pieces) is the R factor of the centred rows, i.e. of
-    [omega x e_r | d e_r / d E_k | e_r] with e_r = p_r - c_g (`qr_reduce_groups`).
+    d p_r / d E_k (nc) | p_r - o (with_resid)], three rows per sample (x, y, z), o the base
+    position of the group's first sample. The three indicator columns centre every other column
+    per group and coordinate inside the QR: the trailing block of the group's R (after merging
+    its pieces) is the R factor of the centred rows, i.e. of [omega x e_r | d e_r / d E_k | e_r]
+    with e_r = p_r - c_g (`qr_reduce_groups`).
 
-    Positions of the perturbed individuals: E + h_k changes the constants C_j of one joint
-    j = col_joint[k] only, so p = G_j (C'_j X_j) with the head G_j = T_1 .. T_(j-1) M_j and the
-    tail X_j = C_(j+1) M_(j+1) .. t of the base individual, computed once per sample.
+    The derivatives are analytic: E_k changes the constants C_j of one joint j = col_joint[k]
+    only, so d p / d E_k = rot(G_j) (dC_j/dE_k X_j) with the head G_j = T_1 .. T_(j-1) M_j and
+    the tail X_j = C_(j+1) M_(j+1) .. t, computed once per sample; dconsts[k] (12,) is
+    dC_j/dE_k (`constant_derivatives`).
 
-    consts (1 + 2 nc, J, 12) (0 the base, 1 + 2k / 2 + 2k at E +- h_k); out_R (NP, c3, c3),
-    c3 = 3 + n_nuis + nc + with_resid; out_sum (NP, P, 3) sums of p - o per individual;
-    out_origin (NP, 3) o; out_move (NP, nc) sums of |d p / d E_k|^2."""
+    consts (1, J, 12) the base constants; out_R (NP, c3, c3), c3 = 3 + n_nuis + nc + with_resid;
+    out_sum (NP, 1 + nc, 3): sums of p - o and of d p / d E_k; out_origin (NP, 3) o;
+    out_move (NP, nc) sums of |d p / d E_k|^2."""
     NP = piece_start.shape[0] - 1
-    P = consts.shape[0]
-    nc = (P - 1) // 2
+    nc = dconsts.shape[0]
     J = jtype.shape[0]
     B = block.shape[0]
     c3 = 3 + n_nuis + nc + with_resid
@@ -649,48 +699,32 @@ def piece_jacobian(trig_t, jtype, consts, col_joint, tool, inv2h, piece_start, p
                     Wt[c3 - 1, r + 2] = ez
             for qc in range(nc):
                 j = col_joint[qc]
-                Cp = consts[1 + 2 * qc, j]
-                Cm = consts[2 + 2 * qc, j]
+                dC = dconsts[qc]
                 col = 3 + n_nuis + qc
                 m2 = 0.0
+                s0x = 0.0
+                s0y = 0.0
+                s0z = 0.0
                 for k in range(nb):
                     x = X[j, 0, k]
                     y = X[j, 1, k]
                     z = X[j, 2, k]
-                    g0 = G[j, 0, k]
-                    g1 = G[j, 1, k]
-                    g2 = G[j, 2, k]
-                    g3 = G[j, 3, k]
-                    g4 = G[j, 4, k]
-                    g5 = G[j, 5, k]
-                    g6 = G[j, 6, k]
-                    g7 = G[j, 7, k]
-                    g8 = G[j, 8, k]
-                    ux = Cp[0] * x + Cp[1] * y + Cp[2] * z + Cp[9]
-                    uy = Cp[3] * x + Cp[4] * y + Cp[5] * z + Cp[10]
-                    uz = Cp[6] * x + Cp[7] * y + Cp[8] * z + Cp[11]
-                    ppx = g0 * ux + g1 * uy + g2 * uz + G[j, 9, k]
-                    ppy = g3 * ux + g4 * uy + g5 * uz + G[j, 10, k]
-                    ppz = g6 * ux + g7 * uy + g8 * uz + G[j, 11, k]
-                    ux = Cm[0] * x + Cm[1] * y + Cm[2] * z + Cm[9]
-                    uy = Cm[3] * x + Cm[4] * y + Cm[5] * z + Cm[10]
-                    uz = Cm[6] * x + Cm[7] * y + Cm[8] * z + Cm[11]
-                    pmx = g0 * ux + g1 * uy + g2 * uz + G[j, 9, k]
-                    pmy = g3 * ux + g4 * uy + g5 * uz + G[j, 10, k]
-                    pmz = g6 * ux + g7 * uy + g8 * uz + G[j, 11, k]
-                    sm[1 + 2 * qc, 0] += ppx - ox
-                    sm[1 + 2 * qc, 1] += ppy - oy
-                    sm[1 + 2 * qc, 2] += ppz - oz
-                    sm[2 + 2 * qc, 0] += pmx - ox
-                    sm[2 + 2 * qc, 1] += pmy - oy
-                    sm[2 + 2 * qc, 2] += pmz - oz
-                    dx = (ppx - pmx) * inv2h[qc]
-                    dy = (ppy - pmy) * inv2h[qc]
-                    dz = (ppz - pmz) * inv2h[qc]
+                    ux = dC[0] * x + dC[1] * y + dC[2] * z + dC[9]
+                    uy = dC[3] * x + dC[4] * y + dC[5] * z + dC[10]
+                    uz = dC[6] * x + dC[7] * y + dC[8] * z + dC[11]
+                    dx = G[j, 0, k] * ux + G[j, 1, k] * uy + G[j, 2, k] * uz
+                    dy = G[j, 3, k] * ux + G[j, 4, k] * uy + G[j, 5, k] * uz
+                    dz = G[j, 6, k] * ux + G[j, 7, k] * uy + G[j, 8, k] * uz
+                    s0x += dx
+                    s0y += dy
+                    s0z += dz
                     Wt[col, 3 * k] = dx
                     Wt[col, 3 * k + 1] = dy
                     Wt[col, 3 * k + 2] = dz
                     m2 += dx * dx + dy * dy + dz * dz
+                sm[1 + qc, 0] += s0x
+                sm[1 + qc, 1] += s0y
+                sm[1 + qc, 2] += s0z
                 mv[qc] += m2
             qr_merge(R, Wt, 3 * nb)
 

@@ -247,8 +247,10 @@ class Objective:
 
     def jacobian_summary(self, errors, columns, steps, nuisance: bool = True,
                          resid: bool = True) -> JacobianSummary:
-        """Accumulate the central-difference Jacobian of the residuals at `errors` (5J,) for
-        `columns` with steps `steps` (parameter units), block by block (see JacobianSummary).
+        """Accumulate the Jacobian of the residuals at `errors` (5J,) for `columns`, block by
+        block (see JacobianSummary). The derivatives are analytic (`_kernels.piece_jacobian`);
+        `steps` are those of the central differences `identify.jacobian` would take, recorded
+        with the result.
         The last few results are kept: the rank analysis at the solution and the uncertainty
         ask for the same point."""
         errors = np.ascontiguousarray(np.asarray(errors, dtype=np.float64).ravel())
@@ -259,41 +261,40 @@ class Objective:
             if k == key:
                 return v
         nc = cols.size
-        pop = np.repeat(errors[None, :], 1 + 2 * nc, axis=0)
-        pop[1 + 2 * np.arange(nc), cols] += h
-        pop[2 + 2 * np.arange(nc), cols] -= h
-        pop = as_population(self.arm, pop)
+        base = as_population(self.arm, errors)
         J = self.arm.n_joints
-        consts = np.empty((pop.shape[0], J, 12))
-        _kernels.population_constants(self._nominal, pop, consts)
+        consts = np.empty((1, J, 12))
+        _kernels.population_constants(self._nominal, base, consts)
+        dconsts = np.empty((nc, 12))
+        _kernels.constant_derivatives(self._nominal, base[0], cols, dconsts)
         d = self.design
         block = np.empty(BLOCK)
         NP = self._piece_group.size
-        P = pop.shape[0]
         n_nuis = 3 if nuisance else 0
         c = n_nuis + nc + int(resid)
         piece_R = np.empty((NP, 3 + c, 3 + c))
-        sums = np.empty((NP, P, 3))
+        sums = np.empty((NP, 1 + nc, 3))
         origin = np.empty((NP, 3))
         move = np.empty((NP, nc))
-        _kernels.piece_jacobian(self._trig_t, self._jtype, consts, cols // 5, self._tool, 1.0 / (2.0 * h),
+        _kernels.piece_jacobian(self._trig_t, self._jtype, consts, cols // 5, dconsts, self._tool,
                                 self._piece_start, self._piece_group, d.group_start, n_nuis, int(resid), block,
                                 piece_R, sums, origin, move)
         R = np.empty((self._n_places, c, c))
         _kernels.qr_reduce_groups(piece_R, self._piece_group, self._group_place, 3, R)
-        # centroid = o + (sum over the group's pieces, in order) / n
-        gs = np.add.reduceat(sums, self._group_first_piece, axis=0)
-        cents = origin[self._group_first_piece][:, None, :] + gs / d.group_count[:, None, None]
-        diff = cents[d.pair_a] - cents[d.pair_b]                       # (K, P, 3)
-        ell = np.sqrt(np.sum(diff ** 2, axis=2)) - d.pair_dist_mm[:, None]
-        rl = np.sqrt(d.pair_weight)[:, None] * ell                     # (K, P)
-        J_l = (rl[:, 1::2] - rl[:, 2::2]) / (2 * h)
+        # centroid = o + (sum over the group's pieces, in order) / n; its derivatives likewise
+        gs = np.add.reduceat(sums, self._group_first_piece, axis=0) / d.group_count[:, None, None]
+        cents = origin[self._group_first_piece] + gs[:, 0, :]
+        dcents = gs[:, 1:, :]                                          # (G, nc, 3)
+        diff = cents[d.pair_a] - cents[d.pair_b]                       # (K, 3)
+        dist = np.sqrt(np.sum(diff ** 2, axis=1))
+        u = diff / np.where(dist > 0, dist, 1.0)[:, None]
+        sw = np.sqrt(d.pair_weight)
+        r_l = sw * (dist - d.pair_dist_mm)
+        J_l = sw[:, None] * np.einsum("ki,kni->kn", u, dcents[d.pair_a] - dcents[d.pair_b])
         out = JacobianSummary(columns=cols, steps=h, R=R, n_nuis=n_nuis, with_resid=bool(resid),
-                              J_l=J_l, r_l=rl[:, 0].copy(), centroids=cents[:, 0, :].copy(),
-                              move_sq=np.sum(move, axis=0))
+                              J_l=J_l, r_l=r_l, centroids=cents, move_sq=np.sum(move, axis=0))
         self._summary_cache = (self._summary_cache + [(key, out)])[-2:]
         return out
-
     def search_objective(self, max_samples: int = SEARCH_SAMPLES) -> Objective:
         """This objective, or for a session of more than `max_samples` samples the objective of a
         stratified subset (every hole keeps the same share of its samples, evenly spread over
