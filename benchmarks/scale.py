@@ -120,7 +120,8 @@ def _targets(out: dict, quick: bool) -> dict:
                         bool(value is not None and ok), unit=unit)
 
     w6, w5, w2 = wall(M), wall(100_000), wall(200_000)
-    add("calibrate_1e6_wall", "calibrate of 1,000,000 samples <= 15 s (2 threads)", w6, w6 is not None and w6 <= 15, "s")
+    add("calibrate_1e6_wall", "calibrate of 1,000,000 samples <= 15 s (2 threads)", w6,
+        w6 is not None and w6 <= 15, "s")
     add("calibrate_1e6_rss", "peak RSS of that calibrate <= 600 MB", rss(M), rss(M) is not None and rss(M) <= 600,
         "MiB")
     add("calibrate_2e5_wall", "calibrate of 200,000 samples <= 4 s", w2, w2 is not None and w2 <= 4, "s")

@@ -1,8 +1,12 @@
 """Identifiability (MODEL.md §5): which errors a session can determine, and how well.
 
-The Jacobian of the residual vector is taken by central differences (one population kernel
-call for all 2*5J perturbed tables). Angle columns are divided by the arm's characteristic
-length so that one unit of every column is about one mm of probe motion.
+The Jacobian of the residual vector is never formed: `Objective.jacobian_summary` accumulates,
+block by block, the R factor of its rows per placement (analytic derivatives), and the rank
+analysis and the uncertainty run on those small factors stacked with the length rows (the same
+Gram matrix, so the same pivoted QR, norms and singular values). `jacobian` below forms the full
+central-difference matrix: a reference for tests and small sessions. Angle columns are divided
+by the arm's characteristic length so that one unit of every column is about one mm of probe
+motion.
 
 Rigid motions: a distance objective cannot see a rigid motion of one placement's points, but
 the vector residuals e_r = p_r - c turn with a rotation (their column is omega x e_r, as large

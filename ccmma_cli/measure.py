@@ -128,10 +128,6 @@ def envelope(points: np.ndarray) -> dict:
     return {"n_points": int(p.shape[0]), "axes": axes, "hull": hull}
 
 
-def _cell(name: str, value) -> str:
-    return str(int(value)) if name in ("hole", "placement") else repr(float(value))
-
-
 def write_points(path: str | os.PathLike, points: np.ndarray, extra: dict | None = None,
                  force: bool = False) -> tuple[str, ...]:
     """POINTS.csv, atomically: sample (0-based), x_mm, y_mm, z_mm and the extra columns
@@ -145,12 +141,13 @@ def write_points(path: str | os.PathLike, points: np.ndarray, extra: dict | None
             w = csv.writer(fh, lineterminator="\n")
             w.writerow(names)
             # column-wise conversion to Python numbers, then one join per row (the cells need no
-            # quoting): the same text as csv.writer with repr/_cell per cell, 4x faster
+            # quoting): the same text as csv.writer with str(int) / repr(float) per cell, 4x faster
             cols = [range(p.shape[0]), *(p[:, j].tolist() for j in range(p.shape[1]))]
             fmt = [str, repr, repr, repr]
             for k, v in extra.items():
-                cols.append(v.astype(np.int64).tolist() if k in ("hole", "placement") else v.astype(np.float64).tolist())
-                fmt.append(str if k in ("hole", "placement") else repr)
+                whole = k in ("hole", "placement")
+                cols.append((v.astype(np.int64) if whole else v.astype(np.float64)).tolist())
+                fmt.append(str if whole else repr)
             for a in range(0, p.shape[0], 65536):
                 fh.write("".join(",".join(f(c) for f, c in zip(fmt, row, strict=True)) + "\n"
                                  for row in zip(*(c[a:a + 65536] for c in cols), strict=True)))

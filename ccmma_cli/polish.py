@@ -1,8 +1,8 @@
 """Levenberg-Marquardt polish (scipy.optimize.least_squares, method 'lm') on the identified set.
 
 GSAA finds the basin; LM reaches the noise floor. The residuals are those whose squares sum to
-the objective (MODEL.md §4), and the Jacobian is the same central difference that the
-identifiability analysis uses.
+the objective (MODEL.md §4), and the Jacobian is the one the identifiability analysis uses
+(analytic, accumulated by `Objective.jacobian_summary`).
 
 MINPACK is given a compressed problem with the same iterations: at every point x the
 accumulated R factor [[R, z], [0, rho]] of [J | r] (`Objective.jacobian_summary`, block by

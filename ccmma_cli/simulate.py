@@ -260,8 +260,9 @@ def _first_solutions(arm, errors, targets, q0, lo, hi, tol_mm, max_iter):
     wrap = (arm.revolute & (arm.ranges[:, 1] - arm.ranges[:, 0] < _TWO_PI)).astype(np.int64)
     out = np.empty((M, J))
     found = np.zeros(M, dtype=np.bool_)
+    tool = np.ascontiguousarray(arm.tool_mm, dtype=np.float64)
     _kernels.ik_first_solution(np.ascontiguousarray(targets, dtype=np.float64), np.ascontiguousarray(q0),
-                               kinematics.joint_types(arm), consts[0], np.ascontiguousarray(arm.tool_mm, dtype=np.float64),
+                               kinematics.joint_types(arm), consts[0], tool,
                                _column_scale(arm), np.where(arm.revolute, 1e-7, 1e-5), np.ascontiguousarray(lo),
                                np.ascontiguousarray(hi), wrap, 0.5 * arm.reach_mm, float(tol_mm), int(max_iter),
                                out, found)
