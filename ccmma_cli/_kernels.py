@@ -757,22 +757,51 @@ def qr_reduce_groups(piece_R, piece_group, group_owner, n_lead, out):
 
 
 @njit(cache=True, parallel=True)
-def positions_pieces(trig_t, jtype, C, tool, piece_start, block, out):
-    """Probe positions of the sorted samples for one individual's constants C (J, 12), piece by
-    piece in parallel (each piece writes its own rows): out (N, 3)."""
+def positions_pieces(trig_t, jtype, C, tool, piece_start, order, block, out, out_sum):
+    """Probe positions for one individual's constants C (J, 12), piece by piece in parallel:
+    sorted sample n goes to row order[n] of out (N, 3) (the original order); out_sum (NP, 3)
+    the sums of the piece's positions (each piece writes its own rows and slot)."""
     NP = piece_start.shape[0] - 1
     B = block.shape[0]
     for p in prange(NP):
         xs = np.empty(B)
         ys = np.empty(B)
         zs = np.empty(B)
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
         for b in range(piece_start[p], piece_start[p + 1], B):
             nb = min(B, piece_start[p + 1] - b)
             _chain_block(trig_t, jtype, C, tool, b, nb, xs, ys, zs)
             for k in range(nb):
-                out[b + k, 0] = xs[k]
-                out[b + k, 1] = ys[k]
-                out[b + k, 2] = zs[k]
+                r = order[b + k]
+                out[r, 0] = xs[k]
+                out[r, 1] = ys[k]
+                out[r, 2] = zs[k]
+                sx += xs[k]
+                sy += ys[k]
+                sz += zs[k]
+        out_sum[p, 0] = sx
+        out_sum[p, 1] = sy
+        out_sum[p, 2] = sz
+
+
+@njit(cache=True, parallel=True)
+def position_errors(pos, order, piece_start, piece_group, cents, out):
+    """|p_r - c_g| for every sample: pos (N, 3) and out (N,) in the original order, order (N,)
+    the sorted-to-original map, cents (G, 3); parallel over pieces (own rows only)."""
+    NP = piece_start.shape[0] - 1
+    for p in prange(NP):
+        g = piece_group[p]
+        cx = cents[g, 0]
+        cy = cents[g, 1]
+        cz = cents[g, 2]
+        for n in range(piece_start[p], piece_start[p + 1]):
+            r = order[n]
+            dx = pos[r, 0] - cx
+            dy = pos[r, 1] - cy
+            dz = pos[r, 2] - cz
+            out[r] = np.sqrt(dx * dx + dy * dy + dz * dz)
 
 
 @njit(cache=True, parallel=True)

@@ -13,6 +13,7 @@ from ccmma_cli import identify
 from ccmma_cli.arm import ArmModel
 from ccmma_cli.errors import CalibrationError
 from ccmma_cli.gsaa import Gsaa, SolverResult
+from ccmma_cli.kinematics import positions
 from ccmma_cli.objective import Design, ErrorStats, Objective
 from ccmma_cli.polish import PolishResult, polish
 from ccmma_cli.session import Session, range_warnings
@@ -87,6 +88,22 @@ def robust_outliers(errors_mm: np.ndarray, design: Design, k_sigma: float) -> np
             bad[np.argsort(e)[::-1][:room]] = True
         flag[idx[bad]] = True
     return flag
+
+
+def _excluded_errors(arm, session, x, design, after, excluded_idx):
+    """(indices, |p_i - c|) of the excluded samples, c the centroid of the hole over all its
+    samples (used and excluded), without a second Objective of the whole session."""
+    ex = np.sort(excluded_idx)
+    if ex.size == 0:
+        return ex, np.zeros(0)
+    p_ex = positions(arm, session.readings[ex], x)
+    sums = after.centroids_mm * design.group_count[:, None]
+    counts = design.group_count.astype(np.float64).copy()
+    key = {(int(p), int(h)): g for g, (p, h) in enumerate(zip(design.group_placement, design.group_hole, strict=True))}
+    g_ex = np.array([key[(int(session.placement[i]), int(session.hole[i]))] for i in ex], dtype=np.int64)
+    np.add.at(sums, g_ex, p_ex)
+    np.add.at(counts, g_ex, 1.0)
+    return ex, np.linalg.norm(p_ex - sums[g_ex] / counts[g_ex, None], axis=1)
 
 
 def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: int = 0,
@@ -206,9 +223,10 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     uncertainty = {names[k]: float(s) for k, s in zip(final.free_index, sigma, strict=True)}
     after = objective.stats(x)
     before = objective.stats(zero)
-    full_after = objective_for(np.ones(N, dtype=bool)).stats(x) if excluded_idx.size else after
     excluded = tuple({"index": int(i), "placement": int(session.placement[i]), "hole": int(session.hole[i]),
-                      "error_mm": float(full_after.position_errors_mm[i])} for i in np.sort(excluded_idx))
+                      "error_mm": float(e)}
+                     for i, e in zip(*_excluded_errors(arm, session, x, objective.design, after, excluded_idx),
+                                     strict=True))
     return Calibration(arm=arm, errors=x.reshape(arm.n_joints, 5), identifiability=final,
                        identifiability_start=start, uncertainty=uncertainty, dof=int(dof), before=before,
                        after=after, objective_start=float(before.objective),

@@ -336,16 +336,14 @@ class Objective:
         d = self.design
         consts = np.empty((1, self.arm.n_joints, 12))
         _kernels.population_constants(self._nominal, pop, consts)
-        srt = np.empty((self.n_samples, 3))          # positions in group order
-        _kernels.positions_pieces(self._trig_t, self._jtype, consts[0], self._tool, self._piece_start,
-                                  np.empty(BLOCK), srt)
-        cents = np.add.reduceat(srt, d.group_start[:-1], axis=0) / d.group_count[:, None]
-        err = np.linalg.norm(srt - np.repeat(cents, d.group_count, axis=0), axis=1)
-        pos = np.empty_like(srt)
-        pos[d.order] = srt
-        del srt
-        pos_err = np.empty_like(err)
-        pos_err[d.order] = err
+        pos = np.empty((self.n_samples, 3))
+        sums = np.empty((self._piece_group.size, 3))
+        order = np.ascontiguousarray(d.order, dtype=np.int64)
+        _kernels.positions_pieces(self._trig_t, self._jtype, consts[0], self._tool, self._piece_start, order,
+                                  np.empty(BLOCK), pos, sums)
+        cents = np.add.reduceat(sums, self._group_first_piece, axis=0) / d.group_count[:, None]
+        pos_err = np.empty(self.n_samples)
+        _kernels.position_errors(pos, order, self._piece_start, self._piece_group, cents, pos_err)
         ell = np.linalg.norm(cents[d.pair_a] - cents[d.pair_b], axis=1) - d.pair_dist_mm
         F = float(np.sum(pos_err ** 2) + np.sum(d.pair_weight * ell ** 2))
         return ErrorStats(position=Summary.of(pos_err), length=Summary.of(ell),

@@ -234,3 +234,11 @@ def reading_trig_t(readings, revolute, order):
         else:
             out[j, 0] = q[:, j]
     return out
+
+
+def position_errors(pos, hole, placement):
+    """The twin of `_kernels.positions_pieces` + `position_errors`: centroids (G, 3) of the
+    (placement, hole) groups and |p_r - c_g| (N,), from the definitions."""
+    labels, uniq = group_labels(hole, placement)
+    cents = np.array([pos[labels == g].mean(axis=0) for g in range(len(uniq))])
+    return cents, np.linalg.norm(pos - cents[labels], axis=1)

@@ -185,7 +185,18 @@ def test_same_bits_on_one_and_two_threads():
 def test_python_bodies_without_jit():
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_scale.py",
-                           "-k", "matches_reference or match_numpy"], cwd=ROOT, env=env,
+                           "-k", "match_reference or matches_reference or match_numpy"], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert "5 passed" in proc.stdout, proc.stdout[-2000:]
+    assert "6 passed" in proc.stdout, proc.stdout[-2000:]
+
+
+def test_stats_kernels_match_reference(compact):
+    arm, s, truth = compact
+    obj = Objective.from_session(arm, s)
+    st = obj.stats(truth)
+    pos = reference.positions(s.readings, arm.revolute, arm.nominal, truth, arm.tool_mm)
+    cents, err = reference.position_errors(pos, s.hole, s.placement)
+    np.testing.assert_allclose(st.positions_mm, pos, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(st.centroids_mm, cents, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(st.position_errors_mm, err, rtol=1e-9, atol=1e-12)
