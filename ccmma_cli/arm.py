@@ -8,6 +8,7 @@ the nominal table: actual = nominal + E.
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,8 +24,10 @@ JOINT_TYPES = ("prismatic", "revolute")
 ARM_FORMAT = "ccmma-arm"
 ARM_FORMAT_VERSION = 1
 
-_TOP_KEYS = {"format", "format_version", "name", "joints", "tool_mm", "description", "assumptions"}
-_JOINT_KEYS = {"type", "name", "l", "d", "alpha", "beta", "theta", "range", "range_deg"}
+_TOP_KEYS = {"format", "format_version", "name", "joints", "tool_mm", "description", "assumptions",
+             "tool_cte_per_K"}
+_JOINT_KEYS = {"type", "name", "l", "d", "alpha", "beta", "theta", "range", "range_deg", "cte_per_K"}
+MAX_CTE_PER_K = 1e-3     # far beyond any solid (aluminium 23e-6, PTFE 1.3e-4): a typo, not a material
 
 
 def parameter_names(n_joints: int) -> tuple[str, ...]:
@@ -51,13 +54,18 @@ class ArmModel:
     description: str = ""
     assumptions: tuple[str, ...] = ()
     source: str = ""
+    cte_per_K: np.ndarray | None = None   # (J,) expansion of each joint's l and d; None: all 0
+    tool_cte_per_K: float = 0.0           # expansion of tool_mm
 
     def __post_init__(self) -> None:
+        cte = np.zeros(len(self.joint_types)) if self.cte_per_K is None else self.cte_per_K
+        object.__setattr__(self, "cte_per_K", _readonly(cte))
         object.__setattr__(self, "nominal", _readonly(self.nominal))
         object.__setattr__(self, "ranges", _readonly(self.ranges))
         object.__setattr__(self, "tool_mm", _readonly(self.tool_mm))
         J = len(self.joint_types)
-        if self.nominal.shape != (J, 5) or self.ranges.shape != (J, 2) or self.tool_mm.shape != (3,):
+        if self.nominal.shape != (J, 5) or self.ranges.shape != (J, 2) or self.tool_mm.shape != (3,) \
+                or self.cte_per_K.shape != (J,):
             raise ConfigError("inconsistent arm arrays", path=self.source or self.name)
 
     @property
@@ -94,6 +102,8 @@ class ArmModel:
             entry: dict = {"type": self.joint_types[j], "name": self.joint_names[j]}
             entry.update({f: float(self.nominal[j, k]) for k, f in enumerate(FIELDS)})
             entry["range"] = [float(self.ranges[j, 0]), float(self.ranges[j, 1])]
+            if self.cte_per_K[j]:
+                entry["cte_per_K"] = float(self.cte_per_K[j])
             joints.append(entry)
         out = {"format": ARM_FORMAT, "format_version": ARM_FORMAT_VERSION, "name": self.name,
                "joints": joints, "tool_mm": [float(v) for v in self.tool_mm]}
@@ -101,7 +111,14 @@ class ArmModel:
             out["description"] = self.description
         if self.assumptions:
             out["assumptions"] = list(self.assumptions)
+        if self.tool_cte_per_K:
+            out["tool_cte_per_K"] = float(self.tool_cte_per_K)
         return out
+
+    @property
+    def thermal(self) -> bool:
+        """True when any length of the arm expands with temperature."""
+        return bool(np.any(self.cte_per_K) or self.tool_cte_per_K)
 
 
 def finite_float(value) -> float | None:
@@ -165,7 +182,7 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
     joints = doc.get("joints")
     if not isinstance(joints, list) or not joints:
         raise ConfigError("expected a non-empty list of joints", path=path, field="joints")
-    types, names, nominal, ranges = [], [], [], []
+    types, names, nominal, ranges, cte = [], [], [], [], []
     for j, jd in enumerate(joints):
         where = f"joints[{j}]"
         if not isinstance(jd, dict):
@@ -184,6 +201,7 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
             raise ConfigError("expected a non-empty string", path=path, field=f"{where}.name")
         names.append(jname)
         nominal.append([_number(jd.get(f, 0.0), path, f"{where}.{f}") for f in FIELDS])
+        cte.append(_cte(jd.get("cte_per_K", 0.0), path, f"{where}.cte_per_K"))
         if "range" in jd and "range_deg" in jd:
             raise ConfigError("give either 'range' or 'range_deg', not both", path=path,
                               field=f"{where}.range")
@@ -213,7 +231,17 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
         raise ConfigError("expected a list of strings", path=path, field="assumptions")
     return ArmModel(name=name, joint_types=tuple(types), joint_names=tuple(names),
                     nominal=np.array(nominal), ranges=np.array(ranges), tool_mm=np.array(tool),
-                    description=desc, assumptions=tuple(assumptions), source=source)
+                    description=desc, assumptions=tuple(assumptions), source=source, cte_per_K=np.array(cte),
+                    tool_cte_per_K=_cte(doc.get("tool_cte_per_K", 0.0), path, "tool_cte_per_K"))
+
+
+def _cte(value, path, field) -> float:
+    """A linear expansion coefficient, 1/K: a number with |value| <= MAX_CTE_PER_K."""
+    v = _number(value, path, field)
+    if abs(v) > MAX_CTE_PER_K:
+        raise ConfigError(f"expected a linear expansion coefficient in 1/K (aluminium 23e-6, steel 11.5e-6), found "
+                          f"{short_repr(value)}", path=path, field=field, fix="write it in 1/K, e.g. 2.3e-5")
+    return v
 
 
 def config_dirs() -> list[Path]:
@@ -252,17 +280,61 @@ def resolve_config(name_or_path: str | os.PathLike, kind: str = "arm") -> Path:
                       fix=f"give a path to a YAML file or one of: {', '.join(known) or 'none found'}")
 
 
+class _StrictLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a key given twice in one mapping (YAML keeps the last one
+    silently: a duplicated tolerance in a golden file would simply vanish) and reads numbers the
+    way YAML 1.2 and people do: `1e-5` is a float (YAML 1.1 makes it a string)."""
+
+
+def _construct_mapping(loader, node, deep=False):
+    seen = {}
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        try:
+            first = seen.setdefault(key, key_node.start_mark.line + 1)
+        except TypeError:           # an unhashable key: let the base constructor report it
+            continue
+        if first != key_node.start_mark.line + 1:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"the key {short_repr(key)} is given twice (lines {first} and "
+                            f"{key_node.start_mark.line + 1}); YAML would keep only the last", key_node.start_mark)
+    return yaml.SafeLoader.construct_mapping(loader, node, deep)
+
+
+_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+# copy the resolver table before adding to it: yaml.SafeLoader's own table stays as it is
+_StrictLoader.yaml_implicit_resolvers = {k: list(v) for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+_StrictLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
+
+
+def parse_yaml(text: str):
+    """Safe-load YAML text with the strict rules of every ccmma reader (see _StrictLoader)."""
+    return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+
+
 def load_yaml(path: Path, error=ConfigError):
     """Safe-load a YAML file, turning every failure into `error` with the file named."""
     try:
         text = Path(path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise error(f"cannot read the file ({exc.__class__.__name__}: {exc})", path=path) from exc
+    return parse_yaml_text(text, path, error)
+
+
+def parse_yaml_text(text: str, path, error=ConfigError):
+    """`parse_yaml`, with every failure as `error` naming the file and the line."""
     try:
-        return yaml.safe_load(text)
+        return parse_yaml(text)
     except yaml.YAMLError as exc:
-        raise error(f"not valid YAML ({str(exc).splitlines()[0]})", path=path,
-                    fix="check the indentation and quoting near the line named") from exc
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise error(f"not valid YAML{where} ({problem})", path=path,
+                    fix="check the indentation and quoting near the line named, and that no key is given twice") \
+            from exc
     except RecursionError as exc:  # thousands of nested brackets
         raise error("not a usable YAML document: it is nested too deeply", path=path,
                     fix="a config is a flat mapping of a few levels; check the file") from exc

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ccmma_cli import identify
+from ccmma_cli import aliases, checks, identify
 from ccmma_cli.arm import ArmModel
 from ccmma_cli.errors import CalibrationError
 from ccmma_cli.gsaa import Gsaa, SolverResult
@@ -51,6 +51,12 @@ class Calibration:
     excluded: tuple[dict, ...] = ()         # {index, placement, hole, error_mm} per excluded sample
     warnings: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
+    checks: tuple[checks.Check, ...] = ()   # plausibility (checks.py), in a fixed order
+    causes: tuple[str, ...] = ()            # the likely causes when a check failed
+
+    @property
+    def plausible(self) -> bool:
+        return all(c.passed for c in self.checks)
 
     @property
     def improvement(self) -> dict:
@@ -70,6 +76,11 @@ def session_warnings(arm: ArmModel, session: Session) -> list[str]:
             out.append(f"placement {int(p)} has only one hole ({int(np.sum(session.placement == p))} samples): "
                        "it adds repeatability but no length information")
     out += range_warnings(session, arm)
+    if session.board_temperature_C is not None or session.arm_temperature_C is not None or arm.thermal:
+        # read and checked, not yet applied in the fit: say so rather than let the numbers look referred to 20 °C
+        out.append("the session or the arm carries temperatures / expansion coefficients, which this version reads "
+                   "and checks but does not yet apply: the errors are identified at the session's temperatures, "
+                   "not referred to 20 °C")
     return out
 
 
@@ -201,6 +212,18 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
             notes.append(f"outlier rejection stopped at its limit of {budget} samples "
                          f"({config.rejection.max_fraction:.0%}); more may be bad")
 
+    box_half = config.bounds.half_widths(arm.n_joints)
+
+    def fold_aliases(x):
+        # an unbounded polish may end on an equivalent table (l -> -l with theta + pi, ...): write
+        # the one nearest the box, which is the same arm (the objective is checked to agree)
+        f = aliases.fold(arm, x, box_half, lambda e: objective.evaluate(e[None, :])[0])
+        if f.changed:
+            notes.append("the fit ended on an equivalent table outside the search box; the in-box equivalent is "
+                         f"reported ({', '.join(f.moves)})")
+        return f.x
+
+    x = fold_aliases(x)
     final = identify.analyse(objective, x, config.tolerance)
     if set(final.identified) != set(start.identified):
         dropped = sorted(set(start.identified) - set(final.identified), key=arm.parameter_names.index)
@@ -212,7 +235,7 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
             notes.append(f"identifiable at the solution, added: {', '.join(added)}")
         if do_polish:
             pol = merge(pol, polish(objective, x, final.free_index, config.polish))
-            x = pol.x
+            x = fold_aliases(pol.x)
     F_final = float(objective.evaluate(x[None, :])[0])
     # every objective reported is on the samples finally used, so that they compare
     x_gsaa = zero.copy()
@@ -223,6 +246,9 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     uncertainty = {names[k]: float(s) for k, s in zip(final.free_index, sigma, strict=True)}
     after = objective.stats(x)
     before = objective.stats(zero)
+    box = (-box_half[final.free_index], box_half[final.free_index])
+    found = checks.plausibility(arm, x, final.free_index, *box, before, after, objective.design)
+    causes = checks.likely_causes(found, arm, x, final.free_index, *box, session.readings[used], session.pitch_mm)
     excluded = tuple({"index": int(i), "placement": int(session.placement[i]), "hole": int(session.hole[i]),
                       "error_mm": float(e)}
                      for i, e in zip(*_excluded_errors(arm, session, x, objective.design, after, excluded_idx),
@@ -235,4 +261,4 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
                        seed=int(seed), config=config, lower=-half, upper=half,
                        wall_s=time.perf_counter() - t0, design=objective.design, used=used.copy(),
                        rejection_enabled=bool(reject), excluded=excluded, warnings=tuple(warnings),
-                       notes=tuple(notes))
+                       notes=tuple(notes), checks=found, causes=tuple(causes))

@@ -4,6 +4,7 @@ call the library and render; library errors (CcmmaError) become one paragraph an
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import gc
 import json
 import os
@@ -32,6 +33,8 @@ err = Console(stderr=True, highlight=False, markup=False)
 _state = {"debug": False, "quiet": False}
 QUIET = Annotated[bool, typer.Option("--quiet", "-q", help="No progress and no informational messages "
                                      "(warnings and errors still go to stderr).")]
+ALLOW_IMPLAUSIBLE = Annotated[bool, typer.Option("--allow-implausible", help="Use a calibration that failed its "
+                                                 "plausibility checks (for inspection only).")]
 
 
 def _note(message: str) -> None:
@@ -79,6 +82,31 @@ def _arm(name_or_path: str):
     return load_arm(name_or_path)
 
 
+def _triple(text: str, option: str) -> np.ndarray:
+    """'X,Y,Z' -> three finite floats, or a BadParameter naming the option."""
+    try:
+        values = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        values = np.zeros(0)
+    if values.shape != (3,) or not np.all(np.isfinite(values)):
+        raise typer.BadParameter(f"expected three numbers X,Y,Z in mm, found {text!r}", param_hint=option)
+    return values
+
+
+def _drift(text: str | None) -> tuple[float, float] | None:
+    """'T' or 'T0:T1' (°C) -> (T0, T1), within the range a session may record."""
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(":")]
+    except ValueError:
+        values = []
+    if len(values) not in (1, 2) or not all(0.0 <= v <= 50.0 for v in values):
+        raise typer.BadParameter(f"expected T or T0:T1 in °C between 0 and 50, found {text!r}",
+                                 param_hint="--arm-temperature-C")
+    return (values[0], values[-1])
+
+
 def _json_safe(obj):
     """NaN / inf (an undefined statistic, e.g. no hole pairs) as null: strict JSON has no NaN."""
     if isinstance(obj, dict):
@@ -105,7 +133,7 @@ def _fmt(v: float, digits: int = 4) -> str:
 def simulate(
     output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write (.h5).")],
     arm: Annotated[str, typer.Option(help="Arm config: a path or a name in configs/.")] = "ccmma-4dof",
-    errors: Annotated[str, typer.Option(help="True errors: paper (MODEL.md Table 2), zero, random, "
+    errors: Annotated[str, typer.Option(help="True errors: paper (docs/MODEL.md §2, Table 2), zero, random, "
                                              "or a YAML file.")] = "paper",
     error_scale: Annotated[float, typer.Option(help="Scale of --errors random.")] = 1.0,
     seed: Annotated[int, typer.Option(help="Seed of the one random generator.")] = 0,
@@ -120,28 +148,47 @@ def simulate(
     seating_noise_mm: Annotated[float, typer.Option(min=0, help="Needle seating noise per axis.")] = 0.015,
     outliers: Annotated[float, typer.Option(min=0, max=0.5, help="Fraction of slipped-needle samples.")] = 0.0,
     angle_unit: Annotated[str, typer.Option(help="Unit of revolute columns in the file: rad or deg.")] = "rad",
+    tool_mm: Annotated[str | None, typer.Option(help="The true probe tip X,Y,Z in the last frame, mm, in place of "
+                                                     "the arm config's (recorded under /truth).")] = None,
+    board_temperature_c: Annotated[float | None, typer.Option("--board-temperature-C", help="The board's "
+                                                              "temperature, °C (every placement).")] = None,
+    board_cte: Annotated[float, typer.Option(help="The board's expansion coefficient, 1/K.")] = 11.5e-6,
+    arm_temperature_c: Annotated[str | None, typer.Option("--arm-temperature-C", help="The arm's temperature, °C: "
+                                                          "T, or T0:T1 for a drift over the session (the arm's "
+                                                          "coefficients come from its config).")] = None,
     force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
     quiet: QUIET = False,
 ):
     """Simulate a calibration session (writes /truth) by inverse kinematics of a true arm."""
     _state["quiet"] = quiet
     with _edge():
-        from ccmma_cli.atomic import check_writable
-        from ccmma_cli.session import write_session
+        from ccmma_cli.atomic import guard, in_folder
+        from ccmma_cli.session import SESSION_KIND, write_session
         from ccmma_cli.simulate import NoiseModel, Placement, error_table, simulate_session
         if angle_unit not in ("rad", "deg"):
             raise typer.BadParameter("expected rad or deg", param_hint="--angle-unit")
-        check_writable(output, force)
         model = _arm(arm)
+        output = in_folder(output, "simulated.h5")
+        inputs = [model.source, errors if Path(errors).is_file() else None]
+        guard([(output, SESSION_KIND)], inputs, force)
         rng = np.random.default_rng(seed)
         table = error_table(errors, model, rng, scale=error_scale)
         places = [Placement.parse(p) for p in (placement or ["700,-450,0,90"])]
         noise = NoiseModel(revolute_rad=revolute_noise_rad, prismatic_mm=prismatic_noise_mm,
                            seating_mm=seating_noise_mm, outlier_fraction=outliers)
-        session, truth = simulate_session(model, table, places, n_holes=holes, pitch_mm=pitch_mm,
-                                          poses_per_hole=poses_per_hole, noise=noise, seed=seed,
-                                          angle_unit=angle_unit)
-        write_session(output, session, truth, force=force, angle_unit=angle_unit)
+        true_arm = model if tool_mm is None else dataclasses.replace(model, tool_mm=_triple(tool_mm, "--tool-mm"))
+        if board_temperature_c is None and arm_temperature_c is None:
+            session, truth = simulate_session(true_arm, table, places, n_holes=holes, pitch_mm=pitch_mm,
+                                              poses_per_hole=poses_per_hole, noise=noise, seed=seed,
+                                              angle_unit=angle_unit)
+        else:
+            from ccmma_cli.thermal import simulate_warm
+            session, truth = simulate_warm(true_arm, table, places, board_C=board_temperature_c,
+                                           board_cte_per_K=board_cte, arm_C=_drift(arm_temperature_c),
+                                           n_holes=holes, pitch_mm=pitch_mm, poses_per_hole=poses_per_hole,
+                                           noise=noise, seed=seed, angle_unit=angle_unit)
+        truth = dataclasses.replace(truth, attrs={**(truth.attrs or {}), "tool_mm": list(true_arm.tool_mm)})
+        write_session(output, session, truth, force=force, angle_unit=angle_unit, inputs=inputs)
         _note(f"wrote {output}: {session.n_samples} samples, {len(places)} placement(s), "
                   f"{holes} holes, arm {model.name}, errors '{errors}'")
 
@@ -150,16 +197,20 @@ def simulate(
 
 @app.command()
 def inspect(
-    session: Annotated[Path, typer.Argument(help="Session file (.h5).")],
+    session: Annotated[Path, typer.Argument(help="Session file (.h5), or a calibration (NAME.yaml or NAME.h5).")],
     arm: Annotated[str | None, typer.Option(help="Arm config for joint names (default: the "
                                                  "session's arm, if found).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
     quiet: QUIET = False,
 ):
-    """Summarise a session file: arm, samples per hole and placement, joint ranges, units."""
+    """Summarise a session file (arm, samples per hole and placement, joint ranges, units) or a calibration."""
     _state["quiet"] = quiet
     with _edge():
+        from ccmma_cli.result import is_calibration_file
         from ccmma_cli.session import describe_session, read_session
+        if session.is_file() and is_calibration_file(session):
+            _inspect_calibration(session, as_json)
+            return
         s = read_session(session)
         model = None
         try:
@@ -167,6 +218,8 @@ def inspect(
         except ConfigError:
             if arm:
                 raise
+            err.print(f"note: the session's arm '{s.arm_name}' is not among the arm configs, so joints are shown "
+                      "as q1..qJ and the readings are not checked against an arm; pass --arm")
         info = describe_session(s, model)
         if as_json:
             _print_json(info)
@@ -180,10 +233,22 @@ def inspect(
         t.add_column("placement")
         t.add_column("samples", justify="right")
         t.add_column("holes (samples)")
+        thermal = info["board_cte_per_K"] is not None or info["arm_temperature"] is not None
+        if thermal:
+            t.add_column("board °C", justify="right")
+            t.add_column("arm °C (min-max)", justify="right")
         for p in info["placements"]:
-            t.add_row(str(p["placement"]), str(p["n_samples"]),
-                      " ".join(f"{h['hole']}:{h['n_samples']}" for h in p["holes"]))
+            cells = [str(p["placement"]), str(p["n_samples"]), " ".join(f"{h['hole']}:{h['n_samples']}"
+                                                                        for h in p["holes"])]
+            if thermal:
+                arm_c = p.get("arm_C")
+                cells += [f"{p['board_C']:.2f}" if "board_C" in p else "-",
+                          f"{arm_c['min']:.2f}-{arm_c['max']:.2f}" if arm_c else "-"]
+            t.add_row(*cells)
         out.print(t)
+        if thermal:
+            out.print(f"board expansion {_fmt(info['board_cte_per_K'] or 0.0, 7)} /K; arm temperatures "
+                      f"{info['arm_temperature'] or 'absent'}")
         t = Table(title="joint readings covered")
         for c in ("joint", "name", "unit in file", "min", "max"):
             t.add_column(c, justify="right" if c in ("min", "max") else "left")
@@ -196,6 +261,26 @@ def inspect(
         out.print(t)
         for w in info.get("arm_warnings", []):
             err.print(f"warning: {w}")
+
+
+def _inspect_calibration(path: Path, as_json: bool) -> None:
+    from ccmma_cli.result import describe_calibration, read_calibration
+    info = describe_calibration(read_calibration(path, allow_implausible=True))
+    if as_json:
+        _print_json(info)
+        return
+    out.print(f"{path}: calibration of arm {info['arm']} ({info['n_joints']} joints), {len(info['identified'])} "
+              f"identified errors, created {info['created'] or '-'}, fitted on {info['session'] or '-'}")
+    out.print("plausibility: " + ("all checks passed" if info["plausible"] is not False
+                                  else "IMPLAUSIBLE (" + ", ".join(info["failed_checks"]) + ")"))
+    out.print("probe tip (tool_mm): " + ", ".join(f"{v:+.4f}" for v in info["tool_mm"]) + " mm")
+    if "probe" in info:
+        pr = info["probe"]
+        unc = pr["tool_uncertainty_mm"] or {}
+        out.print("qualified probe: " + "; ".join(f"{k} {pr['tool_mm'][i]:+.4f} ± {unc[k]:.4f}" if k in unc else
+                                                   f"{k} {pr['tool_mm'][i]:+.4f} (kept)"
+                                                   for i, k in enumerate(("tool_x", "tool_y", "tool_z")))
+                  + f" mm; before: {', '.join(f'{v:+.4f}' for v in pr['previous_tool_mm'])}")
 
 
 # ------------------------------------------------------------------------------------ calibrate
@@ -221,7 +306,7 @@ def _stats_table(title: str, rep: dict) -> Table:
 
 def _render_calibration(doc: dict, yaml_path: Path, h5_path: Path) -> None:
     st = doc["stats"]
-    out.print(_stats_table("errors, mm (MODEL.md §6; the paper's Figures 7 and 8)", st))
+    out.print(_stats_table("errors, mm (docs/MODEL.md §6; the paper's Figures 7 and 8)", st))
     imp = st["improvement"]
     out.print(f"improvement: mean position error {imp['position_mean']:.2f}x, "
               f"max length error {imp['length_max']:.2f}x")
@@ -247,6 +332,8 @@ def _render_calibration(doc: dict, yaml_path: Path, h5_path: Path) -> None:
               f"after polish {pol}; seed {o['seed']}")
     for note in o["notes"]:
         out.print(f"note: {note}")
+    passed = sum(c["verdict"] == "pass" for c in doc["checks"])
+    out.print(f"plausibility checks: {passed} of {len(doc['checks'])} passed")
     rej = doc["rejection"]
     if rej["excluded"]:
         t = Table(title=f"excluded as outliers ({len(rej['excluded'])}; rule: {rej['rule']})")
@@ -279,17 +366,19 @@ def calibrate(
     """Identify the arm's parameter errors from a session (GSAA, then Levenberg-Marquardt)."""
     _state["quiet"] = quiet
     with _edge():
-        from ccmma_cli.atomic import check_writable
+        from ccmma_cli.atomic import guard
         from ccmma_cli.calibration import calibrate as run
-        from ccmma_cli.result import default_name, output_paths, write_calibration
-        from ccmma_cli.session import read_session, session_sha256
+        from ccmma_cli.result import CALIBRATION_KIND, default_name, output_paths, write_calibration
+        from ccmma_cli.session import read_session
         from ccmma_cli.settings import load_optimizer
         name = output or default_name(session)
-        for p in output_paths(name):
-            check_writable(p, force)
+        yaml_path, h5_path = output_paths(name, default=default_name(session))
+        # refused before any work with the inputs known now; the writer checks all of them again
+        guard([(yaml_path, CALIBRATION_KIND), (h5_path, CALIBRATION_KIND)], [session, arm, config], force)
         s = read_session(session)
         model = _arm(arm or s.arm_name)
         cfg = load_optimizer(config)
+        inputs = [session, model.source, cfg.source]
         with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                       TimeElapsedColumn(), console=err, disable=quiet, transient=True) as progress:
             task = progress.add_task("GSAA", total=cfg.gsaa.generations)
@@ -297,11 +386,25 @@ def calibrate(
                       callback=_progress_callback(progress, task))
         for w in cal.warnings:
             err.print(f"warning: {w}")
-        yaml_path, h5_path, doc = write_calibration(name, cal, s, session_sha256(session), force=force)
+        yaml_path, h5_path, doc = write_calibration(yaml_path, cal, s, force=force, inputs=inputs)
         if as_json:
             _print_json(doc)
         else:
             _render_calibration(doc, yaml_path, h5_path)
+        if not cal.plausible:
+            _implausible(doc)
+            raise typer.Exit(1)
+
+
+def _implausible(doc: dict) -> None:
+    """The loud part of a failed plausibility check: which checks, the likely cause, what now."""
+    failed = [c for c in doc["checks"] if c["verdict"] != "pass"]
+    err.print("IMPLAUSIBLE: this calibration failed " + "; ".join(
+        f"{c['name']} ({c['meaning']}: {c['value']:.4g}, limit {c['limit']:.4g})" for c in failed) + ".")
+    for cause in doc["likely_causes"]:
+        err.print(f"IMPLAUSIBLE: likely cause: {cause}.")
+    err.print("IMPLAUSIBLE: the outputs are written for inspection; measure, verify and report refuse them unless "
+              "--allow-implausible.")
 
 
 # ------------------------------------------------------------------------------------ verify
@@ -334,16 +437,15 @@ def verify(
     max_spat: Annotated[float | None, typer.Option(help="Limit on the largest per-hole 2·RMS, mm.")] = None,
     spec: Annotated[Path | None, typer.Option(help="Threshold file (ccmma-thresholds YAML).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
+    allow_implausible: ALLOW_IMPLAUSIBLE = False,
     quiet: QUIET = False,
 ):
     """Apply a calibration to sessions: statistics, per-hole articulation, lengths; exit 1 if a limit fails."""
     _state["quiet"] = quiet
     with _edge():
         from ccmma_cli import verify as v
-        from ccmma_cli.result import pair_mismatch
-        cal = v.load_calibration(calibration)
-        if (mismatch := pair_mismatch(calibration)) is not None:
-            err.print(f"warning: {mismatch}")
+        from ccmma_cli.result import read_calibration
+        cal = read_calibration(calibration, allow_implausible=allow_implausible)
         limits = (v.load_thresholds(spec) if spec else v.Thresholds()).merged(v.Thresholds(
             max_position_mean, max_position_max, max_length_max, max_spat))
         loaded = []
@@ -392,6 +494,12 @@ def regress(
             def report(i, n, name):
                 progress.update(task, completed=i, total=n, description=f"calibrating {name}")
             rows = run(folder, update=update, progress=report)
+        for r in rows:
+            if r.get("skipped"):
+                _note(f"note: skipped {r['session']}: {r['skipped']}")
+            elif r.get("note"):
+                err.print(f"warning: {r['note']}")
+        rows = [r for r in rows if not r.get("skipped")]
         if not rows:
             raise ConfigError("no session in this folder has a golden file (NAME.expected.yaml)", path=folder,
                               fix="create them with 'ccmma regress DIR --update'")
@@ -405,7 +513,7 @@ def regress(
                 bad = [c for c in r["checks"] if not c["ok"]]
                 detail = "; ".join(f"{c['name']}: got {c['got']!r}, expected {c['expected']!r} "
                                    f"(rtol {c['rtol']:g}, atol {c['atol']:g})" if c["expected"] is not None
-                                   else f"{c['name']} changed" for c in bad)
+                                   else f"{c['name']} failed" for c in bad)
                 t.add_row(Path(r["session"]).name, str(len(r["checks"])),
                           "updated" if r["updated"] else ("ok" if r["ok"] else "FAIL"), detail)
             out.print(t)
@@ -434,21 +542,25 @@ def import_csv(
     pitch_mm: Annotated[float, typer.Option(min=1e-6, help="Nominal hole pitch of the board, mm.")] = 100.0,
     holes: Annotated[int | None, typer.Option(min=2, help="Holes on the board (default: max hole + 1, "
                                                           "at least 2).")] = None,
+    board_cte: Annotated[float | None, typer.Option(help="The board's expansion coefficient, 1/K (needed with a "
+                                                         "board_temperature_C column; steel 11.5e-6).")] = None,
     force: Annotated[bool, typer.Option(help="Overwrite an existing output.")] = False,
     quiet: QUIET = False,
 ):
     """Convert a CSV angle log into a session file (ccmma-session v1)."""
     _state["quiet"] = quiet
     with _edge():
-        from ccmma_cli.atomic import check_writable
+        from ccmma_cli.atomic import guard, in_folder
         from ccmma_cli.csvlog import read_csv_log, resolve_delimiter
-        from ccmma_cli.session import write_session
+        from ccmma_cli.session import SESSION_KIND, write_session
         _check_angle_unit(angle_unit)
-        check_writable(output, force)
         model = _arm(arm)
+        output = in_folder(output, Path(log).stem + ".h5")
+        inputs = [log, model.source]
+        guard([(output, SESSION_KIND)], inputs, force)
         s = read_csv_log(log, model, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
-                         decimal=decimal, pitch_mm=pitch_mm, n_holes=holes)
-        write_session(output, s, force=force, angle_unit=angle_unit)
+                         decimal=decimal, pitch_mm=pitch_mm, n_holes=holes, board_cte_per_K=board_cte)
+        write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs)
         _note(f"wrote {output}: {s.n_samples} samples, {len(np.unique(s.placement))} placement(s), "
                   f"{s.n_holes} holes at {s.pitch_mm:g} mm, arm {model.name}, angles in {angle_unit}")
 
@@ -484,23 +596,26 @@ def measure(
     delimiter: Annotated[str | None, typer.Option(help="CSV logs: cell delimiter (default ',', or ';' with "
                                                        "--decimal ,; 'tab' for a tab).")] = None,
     decimal: Annotated[str, typer.Option(help="CSV logs: decimal mark, . or ,")] = ".",
+    allow_implausible: ALLOW_IMPLAUSIBLE = False,
     quiet: QUIET = False,
 ):
     """Calibrated probe coordinates (mm, base frame) of every sample of a log, written as CSV."""
     _state["quiet"] = quiet
     with _edge():
         from ccmma_cli import measure as m
-        from ccmma_cli.atomic import check_writable
+        from ccmma_cli.atomic import guard, in_folder
         from ccmma_cli.csvlog import resolve_delimiter
-        from ccmma_cli.verify import load_calibration
+        from ccmma_cli.result import output_paths, read_calibration
         _check_angle_unit(angle_unit)
-        check_writable(output, force)
-        cal = load_calibration(calibration)
+        output = in_folder(output, Path(log).stem + ".points.csv")
+        inputs = [*output_paths(Path(calibration).with_suffix("")), log]
+        guard([(output, m.POINTS_KIND)], inputs, force)
+        cal = read_calibration(calibration, allow_implausible=allow_implausible)
         data = m.load_log(log, cal, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
                           decimal=decimal)
         points = m.measure_points(cal, data.readings)
         env = m.envelope(points) if envelope else None
-        columns = m.write_points(output, points, data.extra, force=force)
+        columns = m.write_points(output, points, data.extra, force=force, inputs=inputs)
         if as_json:
             doc = {"calibration": str(calibration), "log": str(log), "arm": cal.arm.name,
                    "n_points": int(points.shape[0]), "output": str(output), "columns": list(columns)}
@@ -513,6 +628,67 @@ def measure(
         _note(f"wrote {output}: {points.shape[0]} points, arm {cal.arm.name}")
 
 
+# ------------------------------------------------------------------------------------ probe
+
+def _render_probe(doc: dict) -> None:
+    pr = doc["probe"]
+    t = Table(title="probe tip offset in the last frame, mm")
+    for c in ("component", "before", "after", "uncertainty (1 sigma)", "status"):
+        t.add_column(c, justify="left" if c in ("component", "status") else "right")
+    for k, name in enumerate(("tool_x", "tool_y", "tool_z")):
+        unc = pr["tool_uncertainty_mm"].get(name)
+        t.add_row(name, f"{pr['previous_tool_mm'][k]:+.4f}", f"{pr['tool_mm'][k]:+.4f}",
+                  "-" if unc is None else f"{unc:.4f}", "identified" if unc is not None else "kept")
+    out.print(t)
+    for name in pr["fixed"]:
+        out.print(f"{name} not identified: {pr['fixed_reasons'][name]}")
+    t = Table(title="single-point articulation L_DIA = 2 max |p - c| per hole, mm")
+    for c in ("session", "placement", "hole", "samples", "before", "after"):
+        t.add_column(c, justify="left" if c == "session" else "right")
+    for r in pr["ldia"]:
+        t.add_row(Path(r["session"]).name, str(r["placement"]), str(r["hole"]), str(r["samples"]),
+                  _fmt(r["before_mm"]), _fmt(r["after_mm"]))
+    out.print(t)
+
+
+@app.command()
+def probe(
+    calibration: Annotated[Path, typer.Argument(help="Calibration of the arm (NAME.yaml with NAME.h5 beside it).")],
+    sessions: Annotated[list[Path], typer.Argument(help="Hole sessions probed with the new probe (one hole is "
+                                                        "enough; more holes add the board's distances).")],
+    output: Annotated[str, typer.Option("-o", "--output", help="Output NAME: writes NAME.yaml and NAME.h5, the "
+                                        "calibration with the new probe.")],
+    config: Annotated[str | None, typer.Option(help="Optimizer config (its identifiability tolerance).")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the new calibration document as JSON.")] = False,
+    force: Annotated[bool, typer.Option(help="Overwrite a previous output.")] = False,
+    quiet: QUIET = False,
+):
+    """Qualify a new probe on a calibrated arm: keep the arm's errors, identify the probe's tip offset."""
+    _state["quiet"] = quiet
+    with _edge():
+        from ccmma_cli import probe as pq
+        from ccmma_cli.atomic import guard
+        from ccmma_cli.result import CALIBRATION_KIND, output_paths, read_calibration, write_probe_calibration
+        from ccmma_cli.session import read_session, session_sha256
+        from ccmma_cli.settings import load_optimizer
+        from ccmma_cli.verify import check_arm
+        yaml_path, h5_path = output_paths(output, default=Path(calibration).stem + ".probe")
+        inputs = [*output_paths(Path(calibration).with_suffix("")), *sessions]
+        guard([(yaml_path, CALIBRATION_KIND), (h5_path, CALIBRATION_KIND)], inputs, force)
+        cal = read_calibration(calibration)
+        loaded = [read_session(p) for p in sessions]
+        for s in loaded:
+            check_arm(cal, s)
+        fit = pq.qualify_sessions(cal.arm, cal.errors, loaded, load_optimizer(config).tolerance)
+        probe_doc = pq.probe_document(fit, cal.arm.tool_mm, str(calibration), session_sha256(calibration), loaded)
+        yaml_path, h5_path, doc = write_probe_calibration(yaml_path, cal, probe_doc, force=force, inputs=inputs)
+        if as_json:
+            _print_json(doc)
+        else:
+            _render_probe(doc)
+        _note(f"wrote {yaml_path} and {h5_path}")
+
+
 # ------------------------------------------------------------------------------------ report
 
 @app.command()
@@ -522,6 +698,7 @@ def report(
     sessions: Annotated[list[Path] | None, typer.Argument(help="More sessions to verify in the report.")] = None,
     force: Annotated[bool, typer.Option(help="Replace an existing report folder.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report's paths and tables as JSON.")] = False,
+    allow_implausible: ALLOW_IMPLAUSIBLE = False,
     quiet: QUIET = False,
 ):
     """Figures (errors before/after, hole deviations, lengths, convergence, identified errors) and an HTML page."""
@@ -530,7 +707,7 @@ def report(
         from ccmma_cli.report import make_report
         status = err.status("drawing the report") if not quiet else contextlib.nullcontext()
         with status:
-            rep = make_report(calibration, output, force=force, sessions=sessions)
+            rep = make_report(calibration, output, force=force, sessions=sessions, allow_implausible=allow_implausible)
         if as_json:
             _print_json(rep)
         else:

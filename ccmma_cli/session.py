@@ -6,6 +6,7 @@ calibration path cannot see it. `read_truth` exists for tests, benchmarks and `i
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import os
@@ -16,7 +17,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ccmma_cli.atomic import atomic_output
+from ccmma_cli.atomic import Kind, atomic_output, hdf5_file
 from ccmma_cli.errors import SessionError
 
 # Plausibility limits: far beyond any calibration board, small enough that nothing overflows
@@ -53,6 +54,10 @@ class Session:
     meta: dict = field(default_factory=dict)  # operator, instrument_serial, notes (str)
     has_truth: bool = False
     source: str = ""
+    sha256: str = ""                # of the bytes read (hashed before and after the read: see read_session)
+    board_cte_per_K: float | None = None           # /board attr cte_per_K
+    board_temperature_C: np.ndarray | None = None  # (P,) per placement index, /temperature/board_C
+    arm_temperature_C: np.ndarray | None = None    # (N,) or (N, J), /temperature/arm_C
 
     @property
     def n_samples(self) -> int:
@@ -161,9 +166,9 @@ def _to_python(value):
 # Reading
 # --------------------------------------------------------------------------------------------
 
-_FIX_RECORD = "Record or export the session again with ccmma (FORMATS.md, 'Session file (HDF5)')"
+_FIX_RECORD = "Record or export the session again with ccmma (docs/FORMATS.md §2)"
 _FIX_NOT_SESSION = ("Is this a ccmma session file? Sessions are written by ccmma; "
-                     "see FORMATS.md, 'Session file (HDF5)'")
+                     "see docs/FORMATS.md §2")
 _FIX_CORRUPT = ("Check that the copy is complete (compare its size or SHA-256 with the original) "
                 "or export the session again")
 
@@ -299,7 +304,7 @@ def _check_kind(ds: h5py.Dataset, kinds: str, expected: str, path: str) -> None:
 def _check_shape(ds: h5py.Dataset, shape: tuple[int, ...], expected: str, path: str) -> None:
     if ds.shape != shape:
         raise SessionError(f"expected shape {expected}, found {ds.shape}", path=path, field=ds.name,
-                           fix="Every dataset must have one entry per sample (FORMATS.md)")
+                           fix="Every dataset must have one entry per sample (docs/FORMATS.md §2)")
 
 
 def _check_finite(values: np.ndarray, path: str, field_name: str, what: str,
@@ -343,9 +348,41 @@ def read_session(path: str | os.PathLike) -> Session:
 
     Raises SessionError (naming the file, the field, what was expected and what was found) for
     anything the format does not allow. Nothing under `/truth` is ever opened: only the
-    presence of the `/truth` link is recorded in `has_truth`."""
+    presence of the `/truth` link is recorded in `has_truth`.
+
+    Provenance is of the bytes read: the file is opened once, hashed, read through that same open
+    file (a file renamed over the path meanwhile is not seen) and hashed again; a file that
+    changed while it was read is refused. `Session.sha256` is that hash."""
     source = str(path)
-    f = _open_h5(source)
+    p = Path(source)
+    if not p.exists():
+        raise SessionError("the session file does not exist", path=source,
+                           fix="Check the path; a session is an .h5 file written by ccmma")
+    if not p.is_file():
+        raise SessionError("expected a session file, found a directory or a special file", path=source,
+                           fix="Give the path of the .h5 session file itself")
+    try:
+        fh = open(p, "rb")  # noqa: SIM115 - closed below, after the second hash
+    except OSError as exc:
+        raise SessionError(f"cannot read it ({exc.strerror or exc})", path=source,
+                           fix="Check the path and permissions") from exc
+    with fh:
+        before = _sha256_of(fh, source)
+        session = _read_file_object(fh, source)
+        if _sha256_of(fh, source) != before:
+            raise SessionError("the file changed while it was being read", path=source,
+                               fix="Wait until whatever writes it has finished, then run again")
+    return dataclasses.replace(session, sha256=before)
+
+
+def _read_file_object(fh, source: str) -> Session:
+    fh.seek(0)
+    try:
+        f = h5py.File(fh, "r")
+    except OSError as exc:
+        raise SessionError(f"expected an HDF5 file, but it cannot be opened as one ({exc}); it is not "
+                           "HDF5, or it is truncated or corrupt", path=source, field="/",
+                           fix=_FIX_CORRUPT) from exc
     try:
         with f:
             return _read_open_session(f, source)
@@ -502,11 +539,72 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
     check_samples_per_hole(placement, hole, path, "/hole")
 
     has_truth = f"/{TRUTH_GROUP}" in f      # a link already checked to be an ordinary hard link
+    thermal = _read_temperatures(f, board, path, n, n_joints, int(placement.max()) + 1)
 
     return Session(arm_name=arm_name, readings=readings, hole=hole, placement=placement,
                    pitch_mm=float(pitch_mm), n_holes=int(n_holes), board_positions_mm=board_positions,
                    units=tuple(units), created=created, time_s=time_s,
-                   board_positions_certified=certified, meta=meta, has_truth=has_truth, source=path)
+                   board_positions_certified=certified, meta=meta, has_truth=has_truth, source=path, **thermal)
+
+
+TEMPERATURE_RANGE_C = (0.0, 50.0)      # a shop floor, not a furnace: outside it is a unit or sensor error
+MAX_CTE_PER_K = 1e-3
+
+
+def check_temperatures(values: np.ndarray, path: str, field_name: str) -> None:
+    """Finite, and within TEMPERATURE_RANGE_C (°C): a NaN or a Kelvin value is refused by name."""
+    _check_finite(values.reshape(values.shape[0], -1), path, field_name, "row",
+                  fix="Repair or drop the temperatures (they are optional)")
+    lo, hi = TEMPERATURE_RANGE_C
+    if np.any((values < lo) | (values > hi)):
+        bad = values[(values < lo) | (values > hi)]
+        raise SessionError(f"expected temperatures in °C between {lo:g} and {hi:g}, found {bad.flat[0]:g} "
+                           f"({bad.size} value(s) outside)", path=path, field=field_name,
+                           fix="Temperatures are in degrees Celsius; check the sensor and its unit")
+
+
+def _read_temperatures(f: h5py.File, board: h5py.Group, path: str, n: int, n_joints: int, n_placements: int) -> dict:
+    """The optional thermal fields: /board attr cte_per_K, /temperature/board_C (P,) and
+    /temperature/arm_C (N,) or (N, J), in °C, each checked for shape, finiteness and range."""
+    out: dict = {}
+    if "cte_per_K" in board.attrs:
+        cte = _to_float(board.attrs["cte_per_K"])
+        if cte is None or not math.isfinite(cte) or abs(cte) > MAX_CTE_PER_K:
+            raise SessionError(f"expected the board's linear expansion coefficient in 1/K (steel 11.5e-6, invar "
+                               f"1.2e-6), found {_found(board.attrs['cte_per_K'])}", path=path,
+                               field="/board attr cte_per_K", fix="Write it in 1/K, e.g. 1.15e-5")
+        out["board_cte_per_K"] = float(cte)
+    if "temperature" not in f:
+        return out
+    group = f["temperature"]
+    if not isinstance(group, h5py.Group):
+        raise SessionError(f"expected a group, found a {type(group).__name__}", path=path, field="/temperature",
+                           fix="Store board_C and arm_C as datasets in a group /temperature")
+    unknown = sorted(set(group) - {"board_C", "arm_C"})
+    if unknown:
+        raise SessionError(f"unknown dataset {unknown[0]!r}; allowed: board_C, arm_C", path=path,
+                           field=f"/temperature/{unknown[0]}", fix="Remove or rename it")
+    shapes = {"board_C": ([(n_placements,)], f"({n_placements},): one per placement index"),
+              "arm_C": ([(n,), (n, n_joints)], f"({n},) or ({n}, {n_joints}): per sample, or per sample and joint")}
+    for name, (allowed, expected) in shapes.items():
+        if name not in group:
+            continue
+        field_name = f"/temperature/{name}"
+        ds = group[name]
+        if not isinstance(ds, h5py.Dataset):
+            raise SessionError(f"expected a dataset, found a {type(ds).__name__}", path=path, field=field_name)
+        _check_kind(ds, "f", "a floating-point dataset (float64, °C)", path)
+        if ds.shape not in allowed:
+            raise SessionError(f"expected shape {expected}, found {ds.shape}", path=path, field=field_name,
+                               fix="One temperature per placement (board) or per sample (arm), in °C")
+        values = np.ascontiguousarray(ds[()], dtype=np.float64)
+        check_temperatures(values, path, field_name)
+        out["board_temperature_C" if name == "board_C" else "arm_temperature_C"] = values
+    if "board_temperature_C" in out and "board_cte_per_K" not in out:
+        raise SessionError("a board temperature is given but not the board's expansion coefficient", path=path,
+                           field="/board attr cte_per_K", fix="Add /board attribute cte_per_K in 1/K (steel "
+                           "11.5e-6), or remove /temperature/board_C")
+    return out
 
 
 def read_truth(path: str | os.PathLike) -> Truth | None:
@@ -596,8 +694,20 @@ def _str_attr(obj, key: str, text: str) -> None:
     obj.attrs.create(key, np.array(raw, dtype=h5py.string_dtype("utf-8", max(len(raw), 1))))
 
 
+def is_session_file(path: Path) -> bool:
+    """A file whose root says format ccmma-session: what --force may replace with a session."""
+    try:
+        with h5py.File(path, "r") as f:
+            return _to_str(f.attrs.get("format")) == SESSION_FORMAT
+    except Exception:  # noqa: BLE001 - anything unreadable is not a session
+        return False
+
+
+SESSION_KIND = Kind("ccmma session file", is_session_file)
+
+
 def write_session(path: str | os.PathLike, session: Session, truth: Truth | None = None,
-                  force: bool = False, angle_unit: str = "rad") -> Path:
+                  force: bool = False, angle_unit: str = "rad", inputs=()) -> Path:
     """Write `session` (canonical mm / rad) as a `ccmma-session` v1 file, atomically.
 
     Revolute columns (units 'rad' or 'deg') are stored in `angle_unit`; prismatic stay mm.
@@ -655,11 +765,11 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
             if converted is not None:
                 truth_attrs[str(key)] = converted
 
-    with atomic_output(path, force) as tmp:
+    with atomic_output(path, SESSION_KIND, force, inputs) as tmp:
         # libver v110: checksummed object headers, so that most corruption is reported by HDF5 as
         # an error instead of being read as garbage; fixed-length string attributes: no global
         # heap, whose corruption made libhdf5 itself crash or hang (fuzzing, tests/test_fuzz.py)
-        with h5py.File(tmp, "w", libver=("v110", "latest")) as f:
+        with hdf5_file(tmp, libver=("v110", "latest")) as f:
             _str_attr(f, "format", SESSION_FORMAT)
             f.attrs["format_version"] = np.int64(SESSION_FORMAT_VERSION)
             _str_attr(f, "arm", str(session.arm_name))
@@ -678,6 +788,11 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
             board = f.create_group("board")
             board.attrs["pitch_mm"] = np.float64(pitch_mm)
             board.attrs["n_holes"] = np.int64(n_holes)
+            if session.board_cte_per_K is not None:
+                board.attrs["cte_per_K"] = np.float64(session.board_cte_per_K)
+            for name, values in (("board_C", session.board_temperature_C), ("arm_C", session.arm_temperature_C)):
+                if values is not None:
+                    f.create_dataset(f"temperature/{name}", data=np.asarray(values, dtype=np.float64))
             if positions is not None:
                 board.create_dataset("positions_mm", data=positions, dtype=np.float64)
             if truth_errors is not None:
@@ -717,9 +832,14 @@ def describe_session(session: Session, arm=None) -> dict:
     for p in np.unique(session.placement):
         mask = session.placement == p
         holes, counts = np.unique(session.hole[mask], return_counts=True)
-        placements.append({"placement": int(p), "n_samples": int(mask.sum()),
-                           "holes": [{"hole": int(h), "n_samples": int(c)} for h, c in zip(holes, counts,
-                                                                                            strict=True)]})
+        entry = {"placement": int(p), "n_samples": int(mask.sum()),
+                 "holes": [{"hole": int(h), "n_samples": int(c)} for h, c in zip(holes, counts, strict=True)]}
+        if session.board_temperature_C is not None:
+            entry["board_C"] = float(session.board_temperature_C[int(p)])
+        if session.arm_temperature_C is not None:
+            t = session.arm_temperature_C[mask]
+            entry["arm_C"] = {"min": float(t.min()), "max": float(t.max())}
+        placements.append(entry)
     joint_ranges = []
     for j in range(n_joints):
         col = session.readings[:, j]
@@ -736,7 +856,10 @@ def describe_session(session: Session, arm=None) -> dict:
            "board_positions_certified": bool(session.board_positions_certified),
            "board_positions_mm": session.board_positions_mm.tolist(),
            "n_placements": len(placements), "placements": placements, "joint_ranges": joint_ranges,
-           "has_truth": bool(session.has_truth), "meta": {str(k): str(v) for k, v in session.meta.items()}}
+           "has_truth": bool(session.has_truth), "meta": {str(k): str(v) for k, v in session.meta.items()},
+           "board_cte_per_K": session.board_cte_per_K,
+           "arm_temperature": None if session.arm_temperature_C is None else
+           ("per sample" if session.arm_temperature_C.ndim == 1 else "per sample and joint")}
     if session.time_s is not None and session.time_s.size:
         t0, t1 = float(session.time_s.min()), float(session.time_s.max())
         out["time_s"] = {"start": t0, "end": t1, "span": t1 - t0}
@@ -757,14 +880,23 @@ def describe_session(session: Session, arm=None) -> dict:
     return out
 
 
-def session_sha256(path: str | os.PathLike) -> str:
-    """Hex SHA-256 of the file's bytes (for provenance in calibration results)."""
+def _sha256_of(fh, source: str) -> str:
     digest = hashlib.sha256()
     try:
+        fh.seek(0)
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    except OSError as exc:
+        raise SessionError(f"cannot read it ({exc.strerror or exc})", path=source,
+                           fix="Check the path and permissions") from exc
+    return digest.hexdigest()
+
+
+def session_sha256(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file's bytes as they are now (verify compares it with a calibration's record)."""
+    try:
         with open(path, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                digest.update(block)
+            return _sha256_of(fh, str(path))
     except OSError as exc:
         raise SessionError(f"cannot read it ({exc.strerror or exc})", path=path,
                            fix="Check the path and permissions") from exc
-    return digest.hexdigest()
