@@ -284,7 +284,12 @@ def constant_derivatives(nominal, errors, columns, out):
 @njit(cache=True)
 def _chain_block(trig_t, jtype, C, tool, b, nb, xs, ys, zs):
     """Probe positions of sorted samples b .. b+nb-1 for one individual's constants C into
-    xs/ys/zs[:nb], joint by joint (the arithmetic of `_probe`, in the same order)."""
+    xs/ys/zs[:nb], joint by joint (the arithmetic of `_probe`, in the same order).
+
+    `objective_population` keeps its own copy of this loop on purpose: it is compiled under the
+    objective's fast-math flags, and calling a fast-math build of this function instead changed
+    F in the last bits (measured: a different hash of F over 200 populations), which would move
+    every GSAA trajectory."""
     J = jtype.shape[0]
     for k in range(nb):
         xs[k] = tool[0]
