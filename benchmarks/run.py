@@ -13,6 +13,8 @@ Sections (one top-level key each in results.json; every target as {"target", "va
 5. suite       global search on 4-, 6- and 7-axis problems (default and wide box, unknown encoder
                zeros, tool offsets): GSAA, GSAA + LM, DE, DE + LM, CMA-ES (the `bench` extra), LM from
                the nominal arm, multistart LM; tuning seeds 0-9 and unseen seeds 10-19 (benchmarks/suite.py).
+6. scale       `ccmma calibrate` of 10^3 .. 10^6 simulated samples on 1 and 2 threads (wall, peak
+               RSS, phases), `simulate`, `verify`, `measure` and `report` at 10^6 (quick: to 10^5).
 
 Every figure is a median of several runs with its min and max; ratios are taken within one run
 (absolute times drift on a shared two-core machine: each section records the CPU time other
@@ -31,7 +33,7 @@ _ROOT = Path(__file__).resolve().parent.parent
 if str(_ROOT) not in sys.path:
     sys.path.insert(0, str(_ROOT))
 
-SECTIONS = ("kernel", "scaling", "floor", "end_to_end", "suite")
+SECTIONS = ("kernel", "scaling", "floor", "end_to_end", "suite", "scale")
 
 
 def _machine() -> dict:
@@ -60,7 +62,7 @@ def main(argv=None) -> int:
 
     import numba
 
-    from benchmarks import end_to_end, floor, kernel, scaling, suite
+    from benchmarks import end_to_end, floor, kernel, scale, scaling, suite
     from benchmarks.common import HERE, CpuMonitor, table, wait_for_quiet
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -76,7 +78,7 @@ def main(argv=None) -> int:
     if unknown:
         ap.error(f"unknown sections {unknown}; choose from {list(SECTIONS)}")
     modules = {"kernel": kernel, "scaling": scaling, "floor": floor, "end_to_end": end_to_end,
-               "suite": suite}
+               "suite": suite, "scale": scale}
     max_wait = args.max_wait if args.max_wait is not None else (0.0 if args.quick else 20.0)
     t_start = time.perf_counter()
     results: dict = {"machine": _machine(), "mode": "quick" if args.quick else "full"}

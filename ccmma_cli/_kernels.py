@@ -210,3 +210,619 @@ def objective_population(trig_t, jtype, nominal, errors, tool, group_start, pair
             ell = np.sqrt(dx * dx + dy * dy + dz * dz) - pair_dist_mm[k]
             F += pair_weight[k] * ell * ell
         out[i] = F
+
+
+# ---------------------------------------------------------------------------------------------
+# Blocked Jacobian accumulation (rank analysis, polish, uncertainty).
+#
+# The samples (sorted by group) are cut into fixed "pieces": consecutive samples of one group,
+# at most PIECE of them (objective.py). The piece partition depends on the design only, never on
+# the thread count. Each parallel iteration handles one piece and writes its own slot; the
+# final reduction over pieces runs sequentially in piece order (`qr_reduce_groups`, and the
+# group sums in objective.py), so the result is the same bit for bit on any number of threads.
+# These kernels are strict IEEE (no fastmath): their differences of positions are central
+# differences with steps of 1e-3 mm / 1e-6 rad, where a reordered sum would show.
+
+
+@njit(cache=True)
+def population_constants(nominal, errors, out):
+    """errors (P, 5J) -> out (P, J, 12): the constant transforms C_j of every individual."""
+    for i in range(errors.shape[0]):
+        _joint_constants(nominal, errors[i], out[i])
+
+
+@njit(cache=True)
+def constant_derivatives(nominal, errors, columns, out):
+    """out (nc, 12): d C_j / d E_k for every listed parameter k = 5 j + field (l d alpha beta
+    theta), C_j = Rz(theta) Tz(d) Tx(l) Rx(alpha) Ry(beta) as in `_joint_constants`."""
+    for q in range(columns.shape[0]):
+        k = columns[q]
+        j = k // 5
+        f = k - 5 * j
+        l = nominal[5 * j] + errors[5 * j]
+        a = nominal[5 * j + 2] + errors[5 * j + 2]
+        b = nominal[5 * j + 3] + errors[5 * j + 3]
+        th = nominal[5 * j + 4] + errors[5 * j + 4]
+        ct, st = np.cos(th), np.sin(th)
+        ca, sa = np.cos(a), np.sin(a)
+        cb, sb = np.cos(b), np.sin(b)
+        o = out[q]
+        o[:] = 0.0
+        if f == 0:      # l
+            o[9] = ct
+            o[10] = st
+        elif f == 1:    # d
+            o[11] = 1.0
+        elif f == 2:    # alpha
+            o[0] = -st * ca * sb
+            o[1] = st * sa
+            o[2] = st * ca * cb
+            o[3] = ct * ca * sb
+            o[4] = -ct * sa
+            o[5] = -ct * ca * cb
+            o[6] = sa * sb
+            o[7] = ca
+            o[8] = -sa * cb
+        elif f == 3:    # beta
+            o[0] = -ct * sb - st * sa * cb
+            o[2] = ct * cb - st * sa * sb
+            o[3] = -st * sb + ct * sa * cb
+            o[5] = st * cb + ct * sa * sb
+            o[6] = -ca * cb
+            o[8] = -ca * sb
+        else:           # theta
+            o[0] = -st * cb - ct * sa * sb
+            o[1] = -ct * ca
+            o[2] = -st * sb + ct * sa * cb
+            o[3] = ct * cb - st * sa * sb
+            o[4] = -st * ca
+            o[5] = ct * sb + st * sa * cb
+            o[9] = -l * st
+            o[10] = l * ct
+
+
+@njit(cache=True)
+def _chain_block(trig_t, jtype, C, tool, b, nb, xs, ys, zs):
+    """Probe positions of sorted samples b .. b+nb-1 for one individual's constants C into
+    xs/ys/zs[:nb], joint by joint (the arithmetic of `_probe`, in the same order).
+
+    `objective_population` keeps its own copy of this loop on purpose: it is compiled under the
+    objective's fast-math flags, and calling a fast-math build of this function instead changed
+    F in the last bits (measured: a different hash of F over 200 populations), which would move
+    every GSAA trajectory."""
+    J = jtype.shape[0]
+    for k in range(nb):
+        xs[k] = tool[0]
+        ys[k] = tool[1]
+        zs[k] = tool[2]
+    for j in range(J - 1, -1, -1):
+        c0 = C[j, 0]
+        c1 = C[j, 1]
+        c2 = C[j, 2]
+        c3 = C[j, 3]
+        c4 = C[j, 4]
+        c5 = C[j, 5]
+        c6 = C[j, 6]
+        c7 = C[j, 7]
+        c8 = C[j, 8]
+        t0 = C[j, 9]
+        t1 = C[j, 10]
+        t2 = C[j, 11]
+        cq = trig_t[j, 0]
+        if jtype[j] == REVOLUTE:
+            sq = trig_t[j, 1]
+            for k in range(nb):
+                x = xs[k]
+                y = ys[k]
+                z = zs[k]
+                nx = c0 * x + c1 * y + c2 * z + t0
+                ny = c3 * x + c4 * y + c5 * z + t1
+                nz = c6 * x + c7 * y + c8 * z + t2
+                c = cq[b + k]
+                s = sq[b + k]
+                xs[k] = c * nx - s * ny
+                ys[k] = s * nx + c * ny
+                zs[k] = nz
+        else:
+            for k in range(nb):
+                x = xs[k]
+                y = ys[k]
+                z = zs[k]
+                xs[k] = c0 * x + c1 * y + c2 * z + t0
+                ys[k] = c3 * x + c4 * y + c5 * z + t1
+                zs[k] = c6 * x + c7 * y + c8 * z + t2 + cq[b + k]
+
+
+@njit(cache=True)
+def qr_merge(R, Wt, m):
+    """Householder QR of [R; W] in place: R (c, c) upper triangular becomes the R factor of the
+    stacked rows; W is given transposed, Wt (c, M), of which the first m columns are rows.
+    Wt is overwritten. Signs of R's rows are Householder's (only R^T R is meaningful)."""
+    c = R.shape[0]
+    for j in range(c):
+        sig = 0.0
+        for i in range(m):
+            sig += Wt[j, i] * Wt[j, i]
+        if sig == 0.0:
+            continue
+        a = R[j, j]
+        nrm = np.sqrt(a * a + sig)
+        beta = -nrm if a >= 0.0 else nrm
+        v0 = a - beta
+        vtv = v0 * v0 + sig
+        for k in range(j + 1, c):
+            s = v0 * R[j, k]
+            for i in range(m):
+                s += Wt[j, i] * Wt[k, i]
+            f = 2.0 * s / vtv
+            R[j, k] -= f * v0
+            for i in range(m):
+                Wt[k, i] -= f * Wt[j, i]
+        R[j, j] = beta
+
+
+# ---------------------------------------------------------------------------------------------
+# Inverse kinematics of the simulator (simulate.py): damped least squares per target.
+
+
+@njit(cache=True)
+def _probe_q(q, jtype, C, tool, out):
+    """Probe position for readings q (J,) (sin/cos computed here) into out (3,)."""
+    J = C.shape[0]
+    x = tool[0]
+    y = tool[1]
+    z = tool[2]
+    for j in range(J - 1, -1, -1):
+        nx = C[j, 0] * x + C[j, 1] * y + C[j, 2] * z + C[j, 9]
+        ny = C[j, 3] * x + C[j, 4] * y + C[j, 5] * z + C[j, 10]
+        nz = C[j, 6] * x + C[j, 7] * y + C[j, 8] * z + C[j, 11]
+        if jtype[j] == REVOLUTE:
+            c = np.cos(q[j])
+            s = np.sin(q[j])
+            x = c * nx - s * ny
+            y = s * nx + c * ny
+            z = nz
+        else:
+            x = nx
+            y = ny
+            z = nz + q[j]
+    out[0] = x
+    out[1] = y
+    out[2] = z
+
+
+@njit(cache=True)
+def _fk_jac(q, jtype, C, tool, step, f, jac, qq, tmp):
+    """f (3,) = p(q); jac (3, J) forward differences (p(q + step_j e_j) - f) / step_j."""
+    J = q.shape[0]
+    _probe_q(q, jtype, C, tool, f)
+    for j in range(J):
+        for i in range(J):
+            qq[i] = q[i]
+        qq[j] += step[j]
+        _probe_q(qq, jtype, C, tool, tmp)
+        for a in range(3):
+            jac[a, j] = (tmp[a] - f[a]) / step[j]
+
+
+@njit(cache=True)
+def _solve_small(A, b, n):
+    """Solve A x = b in place (x in b) for the leading n x n block: Gaussian elimination with
+    partial pivoting. A is overwritten."""
+    for k in range(n):
+        p = k
+        best = abs(A[k, k])
+        for i in range(k + 1, n):
+            if abs(A[i, k]) > best:
+                best = abs(A[i, k])
+                p = i
+        if p != k:
+            for jj in range(n):
+                t = A[k, jj]
+                A[k, jj] = A[p, jj]
+                A[p, jj] = t
+            t = b[k]
+            b[k] = b[p]
+            b[p] = t
+        for i in range(k + 1, n):
+            f = A[i, k] / A[k, k]
+            for jj in range(k, n):
+                A[i, jj] -= f * A[k, jj]
+            b[i] -= f * b[k]
+    for k in range(n - 1, -1, -1):
+        s = b[k]
+        for jj in range(k + 1, n):
+            s -= A[k, jj] * b[jj]
+        b[k] = s / A[k, k]
+
+
+@njit(cache=True)
+def _ik_one(t, q, jtype, C, tool, scale, step, lo, wrap, max_du, tol, max_iter, w):
+    """Levenberg-Marquardt from readings q (J,) (updated in place) to target t (3,); returns
+    the final distance |t - p(q)|. w: work arrays."""
+    J = q.shape[0]
+    f, jac, qq, tmp, fn, jn, qn, du, A, y = w
+    _fk_jac(q, jtype, C, tool, step, f, jac, qq, tmp)
+    err = np.sqrt((t[0] - f[0]) ** 2 + (t[1] - f[1]) ** 2 + (t[2] - f[2]) ** 2)
+    mu = 1e-3
+    if err < tol:
+        return err
+    for _ in range(max_iter):
+        e0 = t[0] - f[0]
+        e1 = t[1] - f[1]
+        e2 = t[2] - f[2]
+        if J >= 3:   # minimum-norm damped step du = Ju^T (Ju Ju^T + mu I)^-1 e
+            for a in range(3):
+                for b in range(3):
+                    s = 0.0
+                    for j in range(J):
+                        s += (jac[a, j] / scale[j]) * (jac[b, j] / scale[j])
+                    A[a, b] = s + (mu if a == b else 0.0)
+            y[0] = e0
+            y[1] = e1
+            y[2] = e2
+            _solve_small(A, y, 3)
+            for j in range(J):
+                du[j] = (jac[0, j] / scale[j]) * y[0] + (jac[1, j] / scale[j]) * y[1] \
+                    + (jac[2, j] / scale[j]) * y[2]
+        else:        # (Ju^T Ju + mu I) du = Ju^T e
+            for i in range(J):
+                for k in range(J):
+                    s = 0.0
+                    for a in range(3):
+                        s += (jac[a, i] / scale[i]) * (jac[a, k] / scale[k])
+                    A[i, k] = s + (mu if i == k else 0.0)
+                du[i] = (jac[0, i] / scale[i]) * e0 + (jac[1, i] / scale[i]) * e1 \
+                    + (jac[2, i] / scale[i]) * e2
+            _solve_small(A, du, J)
+        nrm = 0.0
+        for j in range(J):
+            nrm += du[j] * du[j]
+        nrm = np.sqrt(nrm)
+        fac = min(1.0, max_du / max(nrm, 1e-300))
+        for j in range(J):
+            v = q[j] + du[j] * fac / scale[j]
+            if wrap[j]:
+                v = lo[j] + np.mod(v - lo[j], 2.0 * np.pi)
+            qn[j] = v
+        _fk_jac(qn, jtype, C, tool, step, fn, jn, qq, tmp)
+        en = np.sqrt((t[0] - fn[0]) ** 2 + (t[1] - fn[1]) ** 2 + (t[2] - fn[2]) ** 2)
+        if en < err:
+            for j in range(J):
+                q[j] = qn[j]
+                for a in range(3):
+                    jac[a, j] = jn[a, j]
+            for a in range(3):
+                f[a] = fn[a]
+            err = en
+            mu = max(mu * 0.2, 1e-12)
+        else:
+            mu *= 10.0
+        if err < tol or mu >= 1e8:
+            break
+    return err
+
+
+@njit(cache=True, parallel=True)
+def ik_first_solution(targets, q0, jtype, C, tool, scale, step, lo, hi, wrap, max_du, tol, max_iter,
+                      out_q, out_found):
+    """For every target m (M, 3): LM from its starts q0 (M, n, J) in order, stopping at the first
+    that converges (|t - p| < tol) inside [lo, hi]: out_q (M, J) its readings, out_found (M,).
+    The answer is the first successful start, as when all starts are solved."""
+    M = targets.shape[0]
+    n = q0.shape[1]
+    J = q0.shape[2]
+    for m in prange(M):
+        n3 = max(3, J)
+        w = (np.empty(3), np.empty((3, J)), np.empty(J), np.empty(3), np.empty(3), np.empty((3, J)),
+             np.empty(J), np.empty(n3), np.empty((n3, n3)), np.empty(3))
+        q = np.empty(J)
+        out_found[m] = False
+        for s in range(n):
+            for j in range(J):
+                q[j] = q0[m, s, j]
+            err = _ik_one(targets[m], q, jtype, C, tool, scale, step, lo, wrap, max_du, tol, max_iter, w)
+            inside = True
+            for j in range(J):
+                if q[j] < lo[j] or q[j] > hi[j]:
+                    inside = False
+            if err < tol and inside:
+                for j in range(J):
+                    out_q[m, j] = q[j]
+                out_found[m] = True
+                break
+        if not out_found[m]:
+            for j in range(J):
+                out_q[m, j] = np.nan
+
+
+@njit(cache=True, parallel=True)
+def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, piece_start, piece_group, group_start,
+                   n_nuis, with_resid, block, out_R, out_sum, out_origin, out_move):
+    """One pass per piece: the R factor of the rows [1_x 1_y 1_z | omega x (p_r - o) (n_nuis) |
+    d p_r / d E_k (nc) | p_r - o (with_resid)], three rows per sample (x, y, z), o the base
+    position of the group's first sample. The three indicator columns centre every other column
+    per group and coordinate inside the QR: the trailing block of the group's R (after merging
+    its pieces) is the R factor of the centred rows, i.e. of [omega x e_r | d e_r / d E_k | e_r]
+    with e_r = p_r - c_g (`qr_reduce_groups`).
+
+    The derivatives are analytic: E_k changes the constants C_j of one joint j = col_joint[k]
+    only, so d p / d E_k = rot(G_j) (dC_j/dE_k X_j) with the head G_j = T_1 .. T_(j-1) M_j and
+    the tail X_j = C_(j+1) M_(j+1) .. t, computed once per sample; dconsts[k] (12,) is
+    dC_j/dE_k (`constant_derivatives`).
+
+    consts (1, J, 12) the base constants; out_R (NP, c3, c3), c3 = 3 + n_nuis + nc + with_resid;
+    out_sum (NP, 1 + nc, 3): sums of p - o and of d p / d E_k; out_origin (NP, 3) o;
+    out_move (NP, nc) sums of |d p / d E_k|^2."""
+    NP = piece_start.shape[0] - 1
+    nc = dconsts.shape[0]
+    J = jtype.shape[0]
+    B = block.shape[0]
+    c3 = 3 + n_nuis + nc + with_resid
+    C0 = consts[0]
+    for p in prange(NP):
+        X = np.empty((J, 3, B))       # X[j]: the point C_j acts on (tail after joint j)
+        G = np.empty((J, 12, B))      # G[j]: head up to and including M_j (R row-major, t)
+        px = np.empty(B)
+        py = np.empty(B)
+        pz = np.empty(B)
+        Wt = np.empty((c3, 3 * B))
+        R = out_R[p]
+        R[:, :] = 0.0
+        sm = out_sum[p]
+        sm[:, :] = 0.0
+        mv = out_move[p]
+        mv[:] = 0.0
+        g = piece_group[p]
+        _chain_block(trig_t, jtype, C0, tool, group_start[g], 1, px, py, pz)
+        ox = px[0]
+        oy = py[0]
+        oz = pz[0]
+        out_origin[p, 0] = ox
+        out_origin[p, 1] = oy
+        out_origin[p, 2] = oz
+        s0 = piece_start[p]
+        s1 = piece_start[p + 1]
+        for b in range(s0, s1, B):
+            nb = min(B, s1 - b)
+            # tails, joint J-1 down to 0: the base chain of `_chain_block`, keeping X_j
+            for k in range(nb):
+                px[k] = tool[0]
+                py[k] = tool[1]
+                pz[k] = tool[2]
+            for j in range(J - 1, -1, -1):
+                for k in range(nb):
+                    X[j, 0, k] = px[k]
+                    X[j, 1, k] = py[k]
+                    X[j, 2, k] = pz[k]
+                cq = trig_t[j, 0]
+                sq = trig_t[j, 1]
+                for k in range(nb):
+                    x = px[k]
+                    y = py[k]
+                    z = pz[k]
+                    nx = C0[j, 0] * x + C0[j, 1] * y + C0[j, 2] * z + C0[j, 9]
+                    ny = C0[j, 3] * x + C0[j, 4] * y + C0[j, 5] * z + C0[j, 10]
+                    nz = C0[j, 6] * x + C0[j, 7] * y + C0[j, 8] * z + C0[j, 11]
+                    if jtype[j] == REVOLUTE:
+                        c = cq[b + k]
+                        s = sq[b + k]
+                        px[k] = c * nx - s * ny
+                        py[k] = s * nx + c * ny
+                        pz[k] = nz
+                    else:
+                        px[k] = nx
+                        py[k] = ny
+                        pz[k] = nz + cq[b + k]
+            # heads: G_0 = M_0, G_(j+1) = G_j C_j M_(j+1)
+            for j in range(J):
+                cq = trig_t[j, 0]
+                sq = trig_t[j, 1]
+                for k in range(nb):
+                    if j == 0:
+                        r0, r1, r2, r3, r4, r5, r6, r7, r8 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+                        t0, t1, t2 = 0.0, 0.0, 0.0
+                    else:
+                        Cp = C0[j - 1]
+                        a0 = G[j - 1, 0, k]
+                        a1 = G[j - 1, 1, k]
+                        a2 = G[j - 1, 2, k]
+                        a3 = G[j - 1, 3, k]
+                        a4 = G[j - 1, 4, k]
+                        a5 = G[j - 1, 5, k]
+                        a6 = G[j - 1, 6, k]
+                        a7 = G[j - 1, 7, k]
+                        a8 = G[j - 1, 8, k]
+                        r0 = a0 * Cp[0] + a1 * Cp[3] + a2 * Cp[6]
+                        r1 = a0 * Cp[1] + a1 * Cp[4] + a2 * Cp[7]
+                        r2 = a0 * Cp[2] + a1 * Cp[5] + a2 * Cp[8]
+                        r3 = a3 * Cp[0] + a4 * Cp[3] + a5 * Cp[6]
+                        r4 = a3 * Cp[1] + a4 * Cp[4] + a5 * Cp[7]
+                        r5 = a3 * Cp[2] + a4 * Cp[5] + a5 * Cp[8]
+                        r6 = a6 * Cp[0] + a7 * Cp[3] + a8 * Cp[6]
+                        r7 = a6 * Cp[1] + a7 * Cp[4] + a8 * Cp[7]
+                        r8 = a6 * Cp[2] + a7 * Cp[5] + a8 * Cp[8]
+                        t0 = a0 * Cp[9] + a1 * Cp[10] + a2 * Cp[11] + G[j - 1, 9, k]
+                        t1 = a3 * Cp[9] + a4 * Cp[10] + a5 * Cp[11] + G[j - 1, 10, k]
+                        t2 = a6 * Cp[9] + a7 * Cp[10] + a8 * Cp[11] + G[j - 1, 11, k]
+                    if jtype[j] == REVOLUTE:   # times Rz(q): columns 0, 1 turn
+                        c = cq[b + k]
+                        s = sq[b + k]
+                        G[j, 0, k] = r0 * c + r1 * s
+                        G[j, 1, k] = r1 * c - r0 * s
+                        G[j, 2, k] = r2
+                        G[j, 3, k] = r3 * c + r4 * s
+                        G[j, 4, k] = r4 * c - r3 * s
+                        G[j, 5, k] = r5
+                        G[j, 6, k] = r6 * c + r7 * s
+                        G[j, 7, k] = r7 * c - r6 * s
+                        G[j, 8, k] = r8
+                        G[j, 9, k] = t0
+                        G[j, 10, k] = t1
+                        G[j, 11, k] = t2
+                    else:                      # times Tz(q)
+                        q = cq[b + k]
+                        G[j, 0, k] = r0
+                        G[j, 1, k] = r1
+                        G[j, 2, k] = r2
+                        G[j, 3, k] = r3
+                        G[j, 4, k] = r4
+                        G[j, 5, k] = r5
+                        G[j, 6, k] = r6
+                        G[j, 7, k] = r7
+                        G[j, 8, k] = r8
+                        G[j, 9, k] = t0 + r2 * q
+                        G[j, 10, k] = t1 + r5 * q
+                        G[j, 11, k] = t2 + r8 * q
+            # rows
+            for k in range(nb):
+                r = 3 * k
+                for a in range(3):
+                    Wt[0, r + a] = 0.0
+                    Wt[1, r + a] = 0.0
+                    Wt[2, r + a] = 0.0
+                    Wt[a, r + a] = 1.0
+                ex = px[k] - ox
+                ey = py[k] - oy
+                ez = pz[k] - oz
+                sm[0, 0] += ex
+                sm[0, 1] += ey
+                sm[0, 2] += ez
+                if n_nuis == 3:
+                    Wt[3, r] = 0.0
+                    Wt[3, r + 1] = -ez
+                    Wt[3, r + 2] = ey
+                    Wt[4, r] = ez
+                    Wt[4, r + 1] = 0.0
+                    Wt[4, r + 2] = -ex
+                    Wt[5, r] = -ey
+                    Wt[5, r + 1] = ex
+                    Wt[5, r + 2] = 0.0
+                if with_resid == 1:
+                    Wt[c3 - 1, r] = ex
+                    Wt[c3 - 1, r + 1] = ey
+                    Wt[c3 - 1, r + 2] = ez
+            for qc in range(nc):
+                j = col_joint[qc]
+                dC = dconsts[qc]
+                col = 3 + n_nuis + qc
+                m2 = 0.0
+                s0x = 0.0
+                s0y = 0.0
+                s0z = 0.0
+                for k in range(nb):
+                    x = X[j, 0, k]
+                    y = X[j, 1, k]
+                    z = X[j, 2, k]
+                    ux = dC[0] * x + dC[1] * y + dC[2] * z + dC[9]
+                    uy = dC[3] * x + dC[4] * y + dC[5] * z + dC[10]
+                    uz = dC[6] * x + dC[7] * y + dC[8] * z + dC[11]
+                    dx = G[j, 0, k] * ux + G[j, 1, k] * uy + G[j, 2, k] * uz
+                    dy = G[j, 3, k] * ux + G[j, 4, k] * uy + G[j, 5, k] * uz
+                    dz = G[j, 6, k] * ux + G[j, 7, k] * uy + G[j, 8, k] * uz
+                    s0x += dx
+                    s0y += dy
+                    s0z += dz
+                    Wt[col, 3 * k] = dx
+                    Wt[col, 3 * k + 1] = dy
+                    Wt[col, 3 * k + 2] = dz
+                    m2 += dx * dx + dy * dy + dz * dz
+                sm[1 + qc, 0] += s0x
+                sm[1 + qc, 1] += s0y
+                sm[1 + qc, 2] += s0z
+                mv[qc] += m2
+            qr_merge(R, Wt, 3 * nb)
+
+
+@njit(cache=True)
+def qr_reduce_groups(piece_R, piece_group, group_owner, n_lead, out):
+    """Merge the pieces' R factors group by group (piece order), drop each group's first n_lead
+    rows and columns (its indicator columns: what remains is the R of the centred rows), and
+    merge those owner by owner (group order). Sequential: the reduction order is fixed.
+    piece_R (NP, c3, c3), piece_group (NP,) nondecreasing, group_owner (G,), out (O, c, c)."""
+    c3 = piece_R.shape[1]
+    c = c3 - n_lead
+    out[:, :, :] = 0.0
+    Rg = np.zeros((c3, c3))
+    Wt = np.empty((c3, c3))
+    Wc = np.empty((c, c))
+    NP = piece_R.shape[0]
+    for p in range(NP):
+        if p == 0 or piece_group[p] != piece_group[p - 1]:
+            Rg[:, :] = 0.0
+        for i in range(c3):
+            for k in range(c3):
+                Wt[k, i] = piece_R[p, i, k]
+        qr_merge(Rg, Wt, c3)
+        if p == NP - 1 or piece_group[p + 1] != piece_group[p]:
+            for i in range(c):
+                for k in range(c):
+                    Wc[k, i] = Rg[n_lead + i, n_lead + k]
+            qr_merge(out[group_owner[piece_group[p]]], Wc, c)
+
+
+@njit(cache=True, parallel=True)
+def positions_pieces(trig_t, jtype, C, tool, piece_start, order, block, out, out_sum):
+    """Probe positions for one individual's constants C (J, 12), piece by piece in parallel:
+    sorted sample n goes to row order[n] of out (N, 3) (the original order); out_sum (NP, 3)
+    the sums of the piece's positions (each piece writes its own rows and slot)."""
+    NP = piece_start.shape[0] - 1
+    B = block.shape[0]
+    for p in prange(NP):
+        xs = np.empty(B)
+        ys = np.empty(B)
+        zs = np.empty(B)
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        for b in range(piece_start[p], piece_start[p + 1], B):
+            nb = min(B, piece_start[p + 1] - b)
+            _chain_block(trig_t, jtype, C, tool, b, nb, xs, ys, zs)
+            for k in range(nb):
+                r = order[b + k]
+                out[r, 0] = xs[k]
+                out[r, 1] = ys[k]
+                out[r, 2] = zs[k]
+                sx += xs[k]
+                sy += ys[k]
+                sz += zs[k]
+        out_sum[p, 0] = sx
+        out_sum[p, 1] = sy
+        out_sum[p, 2] = sz
+
+
+@njit(cache=True, parallel=True)
+def position_errors(pos, order, piece_start, piece_group, cents, out):
+    """|p_r - c_g| for every sample: pos (N, 3) and out (N,) in the original order, order (N,)
+    the sorted-to-original map, cents (G, 3); parallel over pieces (own rows only)."""
+    NP = piece_start.shape[0] - 1
+    for p in prange(NP):
+        g = piece_group[p]
+        cx = cents[g, 0]
+        cy = cents[g, 1]
+        cz = cents[g, 2]
+        for n in range(piece_start[p], piece_start[p + 1]):
+            r = order[n]
+            dx = pos[r, 0] - cx
+            dy = pos[r, 1] - cy
+            dz = pos[r, 2] - cz
+            out[r] = np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@njit(cache=True, parallel=True)
+def trig_joint_major(readings, order, jtype, out):
+    """readings (N, J) mm / rad, order (N,) -> out (J, 2, N): (cos q, sin q) of revolute
+    columns, (q, 0) of prismatic ones, of sample order[n] in slot n."""
+    N = order.shape[0]
+    J = jtype.shape[0]
+    for c in prange((N + 4095) // 4096):
+        for n in range(4096 * c, min(N, 4096 * c + 4096)):
+            r = order[n]
+            for j in range(J):
+                q = readings[r, j]
+                if jtype[j] == REVOLUTE:
+                    out[j, 0, n] = np.cos(q)
+                    out[j, 1, n] = np.sin(q)
+                else:
+                    out[j, 0, n] = q
+                    out[j, 1, n] = 0.0

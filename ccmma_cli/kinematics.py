@@ -21,12 +21,21 @@ def reading_trig(arm: ArmModel, readings: np.ndarray) -> np.ndarray:
     if q.ndim != 2 or q.shape[1] != arm.n_joints:
         raise CcmmaError(f"readings must have shape (N, {arm.n_joints}), got {q.shape}",
                          field="readings")
-    rev = arm.revolute
-    trig = np.zeros(q.shape + (2,))
-    trig[:, rev, 0] = np.cos(q[:, rev])
-    trig[:, rev, 1] = np.sin(q[:, rev])
-    trig[:, ~rev, 0] = q[:, ~rev]
-    return np.ascontiguousarray(trig)
+    return np.ascontiguousarray(reading_trig_t(arm, q).transpose(2, 0, 1))
+
+
+def reading_trig_t(arm: ArmModel, readings: np.ndarray, order=None) -> np.ndarray:
+    """The same values joint-major, (J, 2, N) C-contiguous, of the samples in `order` (default
+    all, as given): one joint's values contiguous over samples, as the objective kernel reads
+    them. One kernel pass (numpy twin: `reference.reading_trig_t`)."""
+    q = np.asarray(readings, dtype=np.float64)
+    if q.ndim != 2 or q.shape[1] != arm.n_joints:
+        raise CcmmaError(f"readings must have shape (N, {arm.n_joints}), got {q.shape}",
+                         field="readings")
+    order = np.arange(q.shape[0]) if order is None else np.asarray(order, dtype=np.int64)
+    out = np.empty((arm.n_joints, 2, order.shape[0]))
+    _kernels.trig_joint_major(np.ascontiguousarray(q), np.ascontiguousarray(order), joint_types(arm), out)
+    return out
 
 
 def as_population(arm: ArmModel, errors) -> np.ndarray:

@@ -27,7 +27,7 @@ from ccmma_cli.arm import FIELDS, ArmModel, arm_from_dict, errors_from_dict, err
 from ccmma_cli.atomic import Kind, atomic_outputs, hdf5_file, in_folder
 from ccmma_cli.calibration import Calibration
 from ccmma_cli.errors import CalibrationError, ConfigError
-from ccmma_cli.session import Session
+from ccmma_cli.session import Session, group_keys
 
 CALIBRATION_FORMAT = "ccmma-calibration"
 CALIBRATION_FORMAT_VERSION = 1
@@ -123,7 +123,7 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
             "samples": session.n_samples,
             "samples_used": int(cal.used.sum()),
             "placements": int(np.unique(session.placement).size),
-            "holes": int(np.unique(np.stack([session.placement, session.hole], 1), axis=0).shape[0]),
+            "holes": int(np.unique(group_keys(session.placement, session.hole)[0]).size),
             "hole_pairs": int(cal.after.length.count),
         },
         "arm_config": cal.arm.to_dict(),
