@@ -141,7 +141,7 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
 
     def objective_for(keep):
         return Objective(arm, session.readings[keep], session.hole[keep], session.placement[keep],
-                         session.board_positions_mm)
+                         session.design_board)
 
     used = np.ones(N, dtype=bool)
     objective = objective_for(used)

@@ -405,7 +405,9 @@ def _render_calibration(doc: dict, yaml_path: Path, h5_path: Path) -> None:
 
 @app.command()
 def calibrate(
-    session: Annotated[Path, typer.Argument(help="Session file (.h5).")],
+    sessions: Annotated[list[Path], typer.Argument(help="Session file(s) (.h5): several files are one calibration "
+                                                        "(each file's placements and board its own); -o is then "
+                                                        "required.")],
     arm: Annotated[str | None, typer.Option(help="Arm config (default: the session's arm in configs/).")] = None,
     config: Annotated[str | None, typer.Option(help="Optimizer config (default: configs/gsaa.yaml).")] = None,
     seed: Annotated[int, typer.Option(help="Seed of the GSAA's random generator.")] = 0,
@@ -425,17 +427,21 @@ def calibrate(
         from ccmma_cli.atomic import guard
         from ccmma_cli.calibration import calibrate as run
         from ccmma_cli.result import CALIBRATION_KIND, default_name, output_paths, write_calibration
-        from ccmma_cli.session import read_session, require_board
+        from ccmma_cli.session import pool_sessions, read_session, require_board
         from ccmma_cli.settings import load_optimizer
-        name = output or default_name(session)
-        yaml_path, h5_path = output_paths(name, default=default_name(session))
+        if len(sessions) > 1 and output is None:
+            raise typer.BadParameter("is required when more than one session is calibrated", param_hint="-o")
+        name = output or default_name(sessions[0])
+        yaml_path, h5_path = output_paths(name, default=default_name(sessions[0]))
         # refused before any work with the inputs known now; the writer checks all of them again
-        guard([(yaml_path, CALIBRATION_KIND), (h5_path, CALIBRATION_KIND)], [session, arm, config], force)
-        s = read_session(session)
-        require_board(s, "calibrate")
+        guard([(yaml_path, CALIBRATION_KIND), (h5_path, CALIBRATION_KIND)], [*sessions, arm, config], force)
+        loaded = [read_session(p) for p in sessions]
+        for one in loaded:
+            require_board(one, "calibrate")
+        s = pool_sessions(loaded)
         model = _arm(arm or s.arm_name)
         cfg = load_optimizer(config)
-        inputs = [session, model.source, cfg.source]
+        inputs = [*sessions, model.source, cfg.source]
         with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                       TimeElapsedColumn(), console=err, disable=quiet, transient=True) as progress:
             task = progress.add_task("GSAA", total=None)   # the stopping rule, not the limit, ends the search

@@ -102,9 +102,15 @@ class Design:
 
 
 def make_design(hole, placement, board_positions_mm) -> Design:
+    """`board_positions_mm`: one board (n_holes, 3) for every placement, or a mapping placement ->
+    its own board (sessions pooled from several files, each with its board)."""
     hole = np.asarray(hole, dtype=np.int64)
     placement = np.asarray(placement, dtype=np.int64)
-    board = np.asarray(board_positions_mm, dtype=np.float64)
+    if isinstance(board_positions_mm, dict):
+        boards = {int(k): np.asarray(v, dtype=np.float64) for k, v in board_positions_mm.items()}
+    else:
+        one = np.asarray(board_positions_mm, dtype=np.float64)
+        boards = {int(p): one for p in np.unique(placement)}
     # one integer key per (placement, hole), sorted stably: the order of
     # lexsort((index, hole, placement)) without np.unique(axis=0)
     key, places, holes = group_keys(placement, hole)
@@ -129,6 +135,7 @@ def make_design(hole, placement, board_positions_mm) -> Design:
                 continue  # distances are only known within one placement
             pa.append(a)
             pb.append(b)
+            board = boards[int(uniq[a, 0])]
             dist.append(float(np.linalg.norm(board[uniq[a, 1]] - board[uniq[b, 1]])))
             w.append(counts[a] * counts[b] / (counts[a] + counts[b]))
     return Design(order=order, labels=labels, group_start=start,
@@ -217,7 +224,7 @@ class Objective:
 
     @classmethod
     def from_session(cls, arm: ArmModel, session) -> Objective:
-        return cls(arm, session.readings, session.hole, session.placement, session.board_positions_mm)
+        return cls(arm, session.readings, session.hole, session.placement, session.design_board)
 
     @property
     def n_residuals(self) -> int:

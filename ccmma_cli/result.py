@@ -118,8 +118,11 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
         "checks": [c.to_dict() for c in cal.checks],
         "likely_causes": list(cal.causes),
         "session": {
-            "path": str(Path(session.source).resolve()) if session.source else "",
-            "sha256": session_sha256,
+            "path": "" if session.files or not session.source else str(Path(session.source).resolve()),
+            "sha256": "" if session.files else session_sha256,
+            "files": list(session.files) or [{"path": str(Path(session.source).resolve()) if session.source else "",
+                                               "sha256": session_sha256, "samples": session.n_samples,
+                                               "placements": sorted(int(p) for p in np.unique(session.placement))}],
             "samples": session.n_samples,
             "samples_used": int(cal.used.sum()),
             "placements": int(np.unique(session.placement).size),

@@ -61,6 +61,8 @@ class Session:
     board_cte_per_K: float | None = None           # /board attr cte_per_K
     board_temperature_C: np.ndarray | None = None  # (P,) per placement index, /temperature/board_C
     arm_temperature_C: np.ndarray | None = None    # (N,) or (N, J), /temperature/arm_C
+    boards_mm: dict | None = None   # pooled sessions only: placement -> the board of its file
+    files: tuple = ()               # pooled sessions only: per file {path, sha256, samples, placements}
     artefact: str = "board"         # 'board' or 'sphere' (sphere: hole/placement all 0, no board)
     sphere_diameter_mm: float | None = None   # certified diameter of the reference sphere
     sphere_u95_mm: float | None = None        # its certificate's expanded uncertainty (k = 2)
@@ -69,6 +71,11 @@ class Session:
     @property
     def n_samples(self) -> int:
         return int(self.readings.shape[0])
+
+    @property
+    def design_board(self):
+        """What the distance model takes: the board, or per placement the board of its file."""
+        return self.boards_mm if self.boards_mm is not None else self.board_positions_mm
 
     @property
     def n_joints(self) -> int:
@@ -458,6 +465,46 @@ def require_board(session: Session, command: str = "calibrate") -> None:
                            f"session: {command} needs hole positions", path=session.source, field="/ attr artefact",
                            fix=f"give {command} a board session; sphere sessions are for 'ccmma accept' (P_SIZE, "
                                "P_FORM) and 'ccmma measure'")
+
+
+def pool_sessions(sessions: list[Session]) -> Session:
+    """Several session files as one calibration's data: each file's placements stay separate
+    placements (numbered after the previous files'), each keeps its own board, the samples keep
+    their order. All must be board sessions of one arm with the same reading units per column
+    (in mm / rad after reading). One session is returned as it is."""
+    sessions = list(sessions)
+    if len(sessions) == 1:
+        return sessions[0]
+    first = sessions[0]
+    for s in sessions[1:]:
+        if s.arm_name != first.arm_name or s.n_joints != first.n_joints:
+            raise SessionError(f"the sessions are of different arms: '{first.arm_name}' ({first.source}) and "
+                               f"'{s.arm_name}'", path=s.source, field="/ attr arm",
+                               fix="calibrate one arm at a time")
+    boards, files, offset = {}, [], 0
+    readings, hole, placement, time_s, arm_t = [], [], [], [], []
+    for s in sessions:
+        local = np.unique(s.placement)
+        for p in local:
+            boards[int(p) + offset] = s.board_positions_mm
+        files.append({"path": str(Path(s.source).resolve()), "sha256": s.sha256, "samples": s.n_samples,
+                      "placements": [int(p) + offset for p in local]})
+        readings.append(s.readings)
+        hole.append(s.hole)
+        placement.append(s.placement + offset)
+        time_s.append(s.time_s)
+        arm_t.append(s.arm_temperature_C)
+        offset += int(s.placement.max()) + 1
+    n_holes = max(s.n_holes for s in sessions)
+    widest = max(sessions, key=lambda s: s.n_holes)
+    times = None if any(t is None for t in time_s) else np.concatenate(time_s)
+    temps = None if any(t is None for t in arm_t) or len({t.ndim for t in arm_t}) > 1 else np.concatenate(arm_t)
+    return dataclasses.replace(
+        first, readings=np.ascontiguousarray(np.concatenate(readings)), hole=np.concatenate(hole),
+        placement=np.concatenate(placement), n_holes=n_holes, board_positions_mm=widest.board_positions_mm,
+        time_s=times, arm_temperature_C=temps, board_temperature_C=None, board_cte_per_K=None,
+        source=" + ".join(s.source for s in sessions), sha256="", boards_mm=boards, files=tuple(files),
+        has_truth=any(s.has_truth for s in sessions))
 
 
 def read_session(path: str | os.PathLike) -> Session:

@@ -134,16 +134,21 @@ def violations(report: dict, limits: Thresholds) -> list[dict]:
 
 
 def fitted_session(cal: CalibrationModel) -> tuple[Session, str | None]:
-    """The session a calibration was fitted on, found by its recorded path; the warning (or None)
-    says whether its SHA-256 still matches."""
+    """The session a calibration was fitted on, found by its recorded path(s) (several files are
+    pooled again); the warning (or None) says whether each file's SHA-256 still matches."""
+    from ccmma_cli.session import pool_sessions
     info = cal.document.get("session") or {}
-    path = info.get("path")
-    if not path or not Path(path).is_file():
-        raise CalibrationError(f"the session it was fitted on ({path or 'no path recorded'}) is not there",
-                               path=cal.source, field="session.path",
-                               fix="name the session(s) to verify on the command line")
-    session = read_session(path)
-    warning = None
-    if session.sha256 != info.get("sha256"):
-        warning = f"{path} has changed since the calibration (SHA-256 differs)"
-    return session, warning
+    files = info.get("files") or [{"path": info.get("path"), "sha256": info.get("sha256")}]
+    loaded, changed = [], []
+    for f in files:
+        path = f.get("path")
+        if not path or not Path(path).is_file():
+            raise CalibrationError(f"the session it was fitted on ({path or 'no path recorded'}) is not there",
+                                   path=cal.source, field="session.files",
+                                   fix="name the session(s) to verify on the command line")
+        s = read_session(path)
+        if s.sha256 != f.get("sha256"):
+            changed.append(path)
+        loaded.append(s)
+    warning = f"{', '.join(changed)} changed since the calibration (SHA-256 differs)" if changed else None
+    return pool_sessions(loaded), warning
