@@ -110,6 +110,7 @@ def simulate_sphere_session(arm: ArmModel, true_errors, centers_mm, *, diameter_
     truth = Truth(errors=e.copy(), attrs={
         "generator": GENERATOR, "generator_version": GENERATOR_VERSION, "seed": int(seed), "artefact": "sphere",
         "sphere_centers_mm": centers.ravel().tolist(), "tip_diameter_mm": float(arm.tip_diameter_mm),
+        "tool_mm": [float(v) for v in arm.tool_mm],
         "revolute_noise_rad": float(noise.revolute_rad), "prismatic_noise_mm": float(noise.prismatic_mm),
         "contact_noise_mm": float(noise.seating_mm), "points_per_sphere": k})
     return session, truth

@@ -156,6 +156,8 @@ def simulate(
     sphere_center: Annotated[list[str] | None, typer.Option(
         help="Sphere sessions: centre X,Y,Z in mm (base frame); repeat for several spheres or positions.")] = None,
     points_per_sphere: Annotated[int, typer.Option(help="Sphere sessions: probings per sphere.")] = 25,
+    tip_diameter_mm: Annotated[float | None, typer.Option(min=0, help="The true ball tip diameter, mm, in place of "
+                                                         "the arm config's (recorded under /truth).")] = None,
     tool_mm: Annotated[str | None, typer.Option(help="The true probe tip X,Y,Z in the last frame, mm, in place of "
                                                      "the arm config's (recorded under /truth).")] = None,
     board_temperature_c: Annotated[float | None, typer.Option("--board-temperature-C", help="The board's "
@@ -184,6 +186,8 @@ def simulate(
         rng = np.random.default_rng(seed)
         table = error_table(errors, model, rng, scale=error_scale)
         true_arm = model if tool_mm is None else dataclasses.replace(model, tool_mm=_triple(tool_mm, "--tool-mm"))
+        if tip_diameter_mm is not None:
+            true_arm = dataclasses.replace(true_arm, tip_diameter_mm=float(tip_diameter_mm))
         if artefact == "sphere":
             if board_temperature_c is not None or arm_temperature_c is not None:
                 raise typer.BadParameter("sphere sessions carry no temperatures", param_hint="--artefact sphere")
@@ -204,7 +208,8 @@ def simulate(
                                            board_cte_per_K=board_cte, arm_C=_drift(arm_temperature_c),
                                            n_holes=holes, pitch_mm=pitch_mm, poses_per_hole=poses_per_hole,
                                            noise=noise, seed=seed, angle_unit=angle_unit)
-        truth = dataclasses.replace(truth, attrs={**(truth.attrs or {}), "tool_mm": list(true_arm.tool_mm)})
+        truth = dataclasses.replace(truth, attrs={**(truth.attrs or {}), "tool_mm": list(true_arm.tool_mm),
+                                                  "tip_diameter_mm": float(true_arm.tip_diameter_mm)})
         write_session(output, session, truth, force=force, angle_unit=angle_unit, inputs=inputs)
         _note(f"wrote {output}: {session.n_samples} samples, {len(places)} placement(s), "
                   f"{holes} holes, arm {model.name}, errors '{errors}'")

@@ -197,13 +197,12 @@ def test_six_axis_held_out_board_session_at_the_floor(six_axis):
 def test_sphere_gives_the_effective_tip_diameter(paper_cal, tmp_path):
     """probe --sphere: a 6 mm ball probed on two 25 mm spheres; the calibration said 0 (a needle)."""
     d = paper_cal
-    doc = yaml.safe_load((ROOT / "configs" / "ccmma-4dof.yaml").read_text())
-    doc["tip_diameter_mm"] = 6.0
-    (tmp_path / "ball.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
-    r = run("simulate", "--arm", tmp_path / "ball.yaml", "--tool-mm", "20,5,0", "--artefact", "sphere",
+    r = run("simulate", "--tip-diameter-mm", 6, "--tool-mm", "20,5,0", "--artefact", "sphere",
             "--sphere-diameter-mm", 25, "--sphere-center", "800,0,0", "--sphere-center", "500,500,200",
             "--points-per-sphere", 25, "--seed", 31, "-o", tmp_path / "ball.h5", "-q")
     assert r.exit_code == 0, r.output
+    attrs = read_truth(tmp_path / "ball.h5").attrs
+    assert attrs["tip_diameter_mm"] == 6.0 and list(attrs["tool_mm"]) == [20.0, 5.0, 0.0]
     r = run("simulate", "--tool-mm", "20,5,0", "--holes", 4, "--poses-per-hole", 30, "--seed", 32, "-o",
             tmp_path / "p.h5", "-q")
     assert r.exit_code == 0, r.output
