@@ -449,7 +449,8 @@ def calibrate(
         inputs = [*sessions, model.source, cfg.source]
         with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                       TimeElapsedColumn(), console=err, disable=quiet, transient=True) as progress:
-            task = progress.add_task("GSAA", total=None)   # the stopping rule, not the limit, ends the search
+            # the bar counts against the generation limit; the stopping rule usually ends the search well before it
+            task = progress.add_task("GSAA", total=cfg.gsaa.generations)
             cal = run(model, s, cfg, seed=seed, do_polish=not no_polish, reject=not no_reject, force_arm=force_arm,
                       callback=_progress_callback(progress, task))
         for w in cal.warnings:

@@ -138,13 +138,15 @@ def fitted_session(cal: CalibrationModel) -> tuple[Session, str | None]:
     pooled again); the warning (or None) says whether each file's SHA-256 still matches."""
     from ccmma_cli.session import pool_sessions
     info = cal.document.get("session") or {}
-    files = info.get("files") or [{"path": info.get("path"), "sha256": info.get("sha256")}]
+    # one file: session.path and session.sha256 (what older files have too); several: session.files
+    single = bool(info.get("path")) or not info.get("files")
+    files = [{"path": info.get("path"), "sha256": info.get("sha256")}] if single else info["files"]
     loaded, changed = [], []
     for f in files:
         path = f.get("path")
         if not path or not Path(path).is_file():
             raise CalibrationError(f"the session it was fitted on ({path or 'no path recorded'}) is not there",
-                                   path=cal.source, field="session.files",
+                                   path=cal.source, field="session.path" if single else "session.files",
                                    fix="name the session(s) to verify on the command line")
         s = read_session(path)
         if s.sha256 != f.get("sha256"):
