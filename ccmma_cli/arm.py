@@ -25,7 +25,7 @@ ARM_FORMAT = "ccmma-arm"
 ARM_FORMAT_VERSION = 1
 
 _TOP_KEYS = {"format", "format_version", "name", "joints", "tool_mm", "description", "assumptions"}
-_JOINT_KEYS = {"type", "name", "l", "d", "alpha", "beta", "theta", "range", "range_deg"}
+_JOINT_KEYS = {"type", "name", "l", "d", "alpha", "beta", "theta", "range", "range_deg", "reading_u"}
 
 
 def parameter_names(n_joints: int) -> tuple[str, ...]:
@@ -52,8 +52,13 @@ class ArmModel:
     description: str = ""
     assumptions: tuple[str, ...] = ()
     source: str = ""
+    reading_u: np.ndarray | None = None   # (J,) standard uncertainty of each reading (mm / rad), or None
 
     def __post_init__(self) -> None:
+        if self.reading_u is not None:
+            object.__setattr__(self, "reading_u", _readonly(self.reading_u))
+            if self.reading_u.shape != (len(self.joint_types),):
+                raise ConfigError("inconsistent arm arrays (reading_u)", path=self.source or self.name)
         object.__setattr__(self, "nominal", _readonly(self.nominal))
         object.__setattr__(self, "ranges", _readonly(self.ranges))
         object.__setattr__(self, "tool_mm", _readonly(self.tool_mm))
@@ -95,6 +100,8 @@ class ArmModel:
             entry: dict = {"type": self.joint_types[j], "name": self.joint_names[j]}
             entry.update({f: float(self.nominal[j, k]) for k, f in enumerate(FIELDS)})
             entry["range"] = [float(self.ranges[j, 0]), float(self.ranges[j, 1])]
+            if self.reading_u is not None:
+                entry["reading_u"] = float(self.reading_u[j])
             joints.append(entry)
         out = {"format": ARM_FORMAT, "format_version": ARM_FORMAT_VERSION, "name": self.name,
                "joints": joints, "tool_mm": [float(v) for v in self.tool_mm]}
@@ -166,7 +173,7 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
     joints = doc.get("joints")
     if not isinstance(joints, list) or not joints:
         raise ConfigError("expected a non-empty list of joints", path=path, field="joints")
-    types, names, nominal, ranges = [], [], [], []
+    types, names, nominal, ranges, reading_u = [], [], [], [], []
     for j, jd in enumerate(joints):
         where = f"joints[{j}]"
         if not isinstance(jd, dict):
@@ -199,8 +206,20 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
         else:
             raise ConfigError("missing the reading range", path=path, field=f"{where}.range",
                               fix="add 'range: [lo, hi]' (mm or rad) or 'range_deg' for a revolute joint")
+        if "reading_u" in jd:
+            u = _number(jd["reading_u"], path, f"{where}.reading_u")
+            if not u > 0:
+                raise ConfigError(f"expected a standard uncertainty > 0 ({'rad' if jtype == 'revolute' else 'mm'}), "
+                                  f"found {u!r}", path=path, field=f"{where}.reading_u",
+                                  fix="give the encoder's standard uncertainty, or remove the key on every joint")
+            reading_u.append(u)
     if len(set(names)) != len(names):
         raise ConfigError(f"joint names must be unique, found {names}", path=path, field="joints")
+    if reading_u and len(reading_u) != len(joints):
+        missing = [j for j, jd in enumerate(joints) if "reading_u" not in jd]
+        raise ConfigError(f"reading_u is given for {len(reading_u)} of {len(joints)} joints", path=path,
+                          field=f"joints[{missing[0]}].reading_u",
+                          fix="give reading_u (mm or rad, one standard uncertainty) on every joint or on none")
     tool = doc.get("tool_mm", [0.0, 0.0, 0.0])
     if not isinstance(tool, list | tuple) or len(tool) != 3:
         raise ConfigError(f"expected three numbers [x, y, z] in mm, found {tool!r}", path=path,
@@ -214,7 +233,8 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
         raise ConfigError("expected a list of strings", path=path, field="assumptions")
     return ArmModel(name=name, joint_types=tuple(types), joint_names=tuple(names),
                     nominal=np.array(nominal), ranges=np.array(ranges), tool_mm=np.array(tool),
-                    description=desc, assumptions=tuple(assumptions), source=source)
+                    description=desc, assumptions=tuple(assumptions), source=source,
+                    reading_u=np.array(reading_u) if reading_u else None)
 
 
 def config_dirs() -> list[Path]:

@@ -51,6 +51,7 @@ class Calibration:
     notes: tuple[str, ...] = ()
     checks: tuple[checks.Check, ...] = ()   # plausibility (checks.py), in a fixed order
     causes: tuple[str, ...] = ()            # the likely causes when a check failed
+    covariance: np.ndarray | None = None    # (n_free, n_free) of the identified errors, `identified` order
 
     @property
     def plausible(self) -> bool:
@@ -211,7 +212,7 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     x_gsaa = zero.copy()
     x_gsaa[free] = gsaa_result.x
     F_gsaa = float(objective.evaluate(x_gsaa[None, :])[0])
-    sigma, dof, _ = identify.uncertainty(objective, x, final.free_index)
+    sigma, dof, cov = identify.uncertainty(objective, x, final.free_index)
     names = arm.parameter_names
     uncertainty = {names[k]: float(s) for k, s in zip(final.free_index, sigma, strict=True)}
     after = objective.stats(x)
@@ -230,4 +231,4 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
                        seed=int(seed), config=config, lower=-half, upper=half,
                        wall_s=time.perf_counter() - t0, design=objective.design, used=used.copy(),
                        rejection_enabled=bool(reject), excluded=excluded, warnings=tuple(warnings),
-                       notes=tuple(notes), checks=found, causes=tuple(causes))
+                       notes=tuple(notes), checks=found, causes=tuple(causes), covariance=cov)

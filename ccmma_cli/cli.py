@@ -32,6 +32,10 @@ err = Console(stderr=True, highlight=False, markup=False)
 _state = {"debug": False, "quiet": False}
 QUIET = Annotated[bool, typer.Option("--quiet", "-q", help="No progress and no informational messages "
                                      "(warnings and errors still go to stderr).")]
+UNCERTAINTY = Annotated[bool, typer.Option("--uncertainty", help="State the uncertainty (JCGM 101 Monte Carlo over "
+                                           "the calibration's covariance and the reading noise).")]
+DRAWS = Annotated[int, typer.Option("--draws", help="Monte Carlo draws for --uncertainty.")]
+MC_SEED = Annotated[int, typer.Option("--seed", help="Seed of the Monte Carlo draws for --uncertainty.")]
 ALLOW_IMPLAUSIBLE = Annotated[bool, typer.Option("--allow-implausible", help="Use a calibration that failed its "
                                                  "plausibility checks (for inspection only).")]
 
@@ -345,6 +349,19 @@ def _render_verify(rep: dict) -> None:
     for r in rep["length_by_distance"]:
         t.add_row(f"{r['nominal_mm']:g}", str(r["count"]), _fmt(r["mean"]), _fmt(r["max"]), _fmt(r["mean_signed"]))
     out.print(t)
+    if "lengths" in rep:
+        s = rep["length_uncertainty"]
+        t = Table(title=f"length rows with their stated uncertainty (mm; JCGM 101 Monte Carlo, {s['draws']} draws, "
+                        f"seed {s['seed']})")
+        for c in ("placement", "holes", "length", "certified", "E", "u", "U95", "|E| <= U95"):
+            t.add_column(c, justify="right")
+        for r in rep["lengths"]:
+            t.add_row(str(r["placement"]), f"{r['holes'][0]}-{r['holes'][1]}", f"{r['length_mm']:.4f}",
+                      f"{r['certified_mm']:.4f}", f"{r['error_mm']:+.4f}", _fmt(r["u_mm"]), _fmt(r["U95_mm"]),
+                      "yes" if r["covered"] else "NO")
+        out.print(t)
+        out.print(f"{s['covered']} of {s['rows']} length rows have |E| <= U95 ({_fmt(s['fraction_covered'], 3)}; "
+                  "about 0.95 is expected of a calibration whose stated uncertainty is right)")
 
 
 @app.command()
@@ -358,6 +375,9 @@ def verify(
     max_spat: Annotated[float | None, typer.Option(help="Limit on the largest per-hole 2·RMS, mm.")] = None,
     spec: Annotated[Path | None, typer.Option(help="Threshold file (ccmma-thresholds YAML).")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
+    uncertainty: UNCERTAINTY = False,
+    draws: DRAWS = 10_000,
+    seed: MC_SEED = 0,
     allow_implausible: ALLOW_IMPLAUSIBLE = False,
     quiet: QUIET = False,
 ):
@@ -378,7 +398,10 @@ def verify(
             loaded = [fitted]
             if warning:
                 err.print(f"warning: {warning}")
-        reports = [v.verify_session(cal, s) for s in loaded]
+        reports = [v.verify_session(cal, s, uncertainty=uncertainty, draws=draws, seed=seed) for s in loaded]
+        for r in reports:
+            for w in r.get("range_warnings", []):
+                err.print(f"warning: {r['session']}: {w}")
         failures = [f for r in reports for f in v.violations(r, limits)]
         if as_json:
             _print_json({"calibration": str(calibration), "limits": limits.active(), "sessions": reports,
@@ -515,6 +538,9 @@ def measure(
     delimiter: Annotated[str | None, typer.Option(help="CSV logs: cell delimiter (default ',', or ';' with "
                                                        "--decimal ,; 'tab' for a tab).")] = None,
     decimal: Annotated[str, typer.Option(help="CSV logs: decimal mark, . or ,")] = ".",
+    uncertainty: UNCERTAINTY = False,
+    draws: DRAWS = 10_000,
+    seed: MC_SEED = 0,
     allow_implausible: ALLOW_IMPLAUSIBLE = False,
     quiet: QUIET = False,
 ):
@@ -534,16 +560,32 @@ def measure(
                           decimal=decimal)
         points = m.measure_points(cal, data.readings)
         env = m.envelope(points) if envelope else None
-        columns = m.write_points(output, points, data.extra, force=force, inputs=inputs)
+        from ccmma_cli import uncertainty as unc
+        warnings = unc.range_warnings(cal, data.readings)
+        extra, stated = data.extra, None
+        if uncertainty:
+            pu = unc.point_uncertainty(cal, data.readings, draws=draws, seed=seed)
+            extra = {**unc.point_columns(pu), **data.extra}
+            stated = unc.point_summary(pu)
+        columns = m.write_points(output, points, extra, force=force, inputs=inputs)
+        for w in warnings:
+            err.print(f"warning: {w}")
         if as_json:
             doc = {"calibration": str(calibration), "log": str(log), "arm": cal.arm.name,
-                   "n_points": int(points.shape[0]), "output": str(output), "columns": list(columns)}
+                   "n_points": int(points.shape[0]), "output": str(output), "columns": list(columns),
+                   "warnings": warnings}
             if env is not None:
                 doc["envelope"] = env
+            if stated is not None:
+                doc["uncertainty"] = stated
             _print_json(doc)
         else:
             if env is not None:
                 _render_envelope(env)
+        if stated is not None:
+            _note(f"uncertainty: JCGM 101 Monte Carlo, {stated['draws']} draws, seed {stated['seed']}; "
+                  f"{stated['noise_description']}; U95 (radius of the 95 % sphere) median "
+                  f"{stated['U95_mm_median']:.4f} mm, max {stated['U95_mm_max']:.4f} mm")
         _note(f"wrote {output}: {points.shape[0]} points, arm {cal.arm.name}")
 
 

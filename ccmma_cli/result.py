@@ -72,6 +72,29 @@ def _library_versions() -> dict:
             "scipy": scipy.__version__, "h5py": h5py.__version__, "python": platform.python_version()}
 
 
+def residual_scatter_mm(cal: Calibration) -> float | None:
+    """s, the within-hole scatter per coordinate (mm) that the covariance is scaled by:
+    sqrt(sum |e_r|^2 / (3N - 3G)) over the samples used (None without degrees of freedom)."""
+    if cal.dof <= 0:
+        return None
+    return float(np.sqrt(np.sum(cal.after.position_errors_mm ** 2) / cal.dof))
+
+
+def symmetric_covariance(cal: Calibration) -> np.ndarray | None:
+    """The covariance of the identified errors, made exactly symmetric (the sandwich product is
+    symmetric only to rounding)."""
+    if cal.covariance is None:
+        return None
+    c = np.asarray(cal.covariance, dtype=np.float64)
+    return 0.5 * (c + c.T)
+
+
+def reading_range(arm: ArmModel, readings: np.ndarray) -> list[dict]:
+    """Per joint the range of readings (mm / rad) the calibration saw: where its errors were fitted."""
+    return [{"joint": arm.joint_names[j], "unit": arm.reading_units[j], "min": float(readings[:, j].min()),
+             "max": float(readings[:, j].max())} for j in range(arm.n_joints)]
+
+
 def build_document(cal: Calibration, session: Session, session_sha256: str) -> dict:
     """The calibration document as plain Python types (what NAME.yaml holds)."""
     ident = cal.identifiability
@@ -90,6 +113,11 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
         "condition_number": ident.condition_number,
         "uncertainty": {k: cal.uncertainty[k] for k in names if k in cal.uncertainty},
         "degrees_of_freedom": cal.dof,
+        # issue 18 (stated uncertainty): the full covariance over `identified` (row/column order of
+        # that list, mm and rad), the scatter s it is scaled by, and the readings' range
+        "covariance": symmetric_covariance(cal),
+        "residual_scatter_mm": residual_scatter_mm(cal),
+        "reading_range": reading_range(cal.arm, session.readings[cal.used]),
         "stats": {"before": cal.before.to_dict(), "after": cal.after.to_dict(),
                   "improvement": cal.improvement},
         "optimizer": {
@@ -155,6 +183,8 @@ def _write_h5(path: Path, doc_yaml: str, cal: Calibration) -> None:
         f["identified"] = np.array(cal.identifiability.identified, dtype=h5py.string_dtype())
         f["fixed"] = np.array(cal.identifiability.fixed, dtype=h5py.string_dtype())
         f["uncertainty"] = np.array([cal.uncertainty[k] for k in cal.identifiability.identified])
+        if cal.covariance is not None:
+            f["covariance"] = symmetric_covariance(cal)
         for stage, st in (("before", cal.before), ("after", cal.after)):
             grp = f.create_group(f"stats/{stage}")
             grp["positions_mm"] = st.positions_mm

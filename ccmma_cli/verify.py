@@ -100,13 +100,22 @@ def check_arm(cal: CalibrationModel, session: Session) -> None:
             field="/ attr arm", fix="verify each session with a calibration of its own arm")
 
 
-def verify_session(cal: CalibrationModel, session: Session) -> dict:
-    """Before/after statistics, the SPAT table and the length table of one session (plain types)."""
+def verify_session(cal: CalibrationModel, session: Session, uncertainty: bool = False, draws: int = 10_000,
+                   seed: int = 0) -> dict:
+    """Before/after statistics, the SPAT table and the length table of one session (plain types).
+    With `uncertainty`: every length row with its Monte Carlo u and U95 (uncertainty.py), the
+    fraction of rows with |E| <= U95, and the poses outside the calibration's articulation range."""
     check_arm(cal, session)
     objective = Objective.from_session(cal.arm, session)
     before = objective.stats(None)
     after = objective.stats(cal.errors)
     spat = spat_table(after, objective)
+    extra = {}
+    if uncertainty:
+        from ccmma_cli import uncertainty as unc
+        lu = unc.length_uncertainty(cal, session, draws=draws, seed=seed, objective=objective)
+        extra = {"lengths": lu.rows(), "length_uncertainty": lu.summary(),
+                 "range_warnings": unc.range_warnings(cal, session.readings)}
     return {"session": session.source, "samples": session.n_samples,
             "before": before.to_dict(), "after": after.to_dict(),
             "improvement": {"position_mean": before.position.mean_mm / after.position.mean_mm,
@@ -115,7 +124,7 @@ def verify_session(cal: CalibrationModel, session: Session) -> dict:
             "spat": spat, "spat_before": spat_table(before, objective),
             "max_spat": max(r["spat_2rms"] for r in spat),
             "length_by_distance": length_by_distance(after, objective),
-            "length_by_distance_before": length_by_distance(before, objective)}
+            "length_by_distance_before": length_by_distance(before, objective), **extra}
 
 
 def violations(report: dict, limits: Thresholds) -> list[dict]:

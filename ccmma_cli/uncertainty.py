@@ -1,0 +1,392 @@
+"""Stated uncertainty (JCGM 101 Monte Carlo) of measured points and of the lengths of a session.
+
+The calibration's identified errors are drawn from N(x_hat, Sigma) (Sigma the sandwich covariance
+the calibration stores over its `identified` names); every draw is one member of a population
+pushed through the kinematics kernel (`kinematics.positions_population`), so M draws cost one
+kernel call per block of points.
+
+Reading noise of a single point. A revolute joint's reading enters the chain as Rz(q_j), which
+commutes with the leading Rz(theta_j) of the joint's constant transform, so Rz(q_j + e) C_j equals
+Rz(q_j) C_j with theta_j + e; a prismatic reading Tz(q_j) likewise commutes to d_j + e. A reading
+error is therefore exactly (not to first order) an error of theta_j or d_j, and one draw of the
+reading noise is added to that draw's error vector. One noise vector per draw serves every point of
+a log: each point's distribution (all that is reported) is then exact, only the correlation between
+points is not that of independent readings. Without `reading_u` in the arm config the noise is the
+calibration's residual scatter s (per coordinate, mm), drawn as isotropic position noise per draw.
+
+Lengths of a board session: the distance of two hole centroids. Per draw the centroids are those of
+the drawn errors plus the centroid's own scatter: the mean of n probings (3-vectors) with unknown
+covariance is multivariate t with n - 3 degrees of freedom and scale Lambda / (n (n - 3)), Lambda the
+scatter matrix of the hole's positions about their centroid (the multivariate form of JCGM 101
+§6.4.9); holes of fewer than 6 probings use the normal N(c, S / n) (the t has no variance there).
+
+Reported: u, the standard deviation of the M values; U95, the radius of the smallest sphere (for a
+length: the half-width of the interval) about the estimate that holds 95 % of the draws, taken as the
+ceil(0.95 M)-th smallest distance (JCGM 101 §7.7).
+
+Everything random comes from one np.random.Generator, drawn in a fixed order before any kernel
+call: the same seed and M give the same result, bit for bit, on any thread count and block size.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ccmma_cli.arm import ArmModel
+from ccmma_cli.errors import CalibrationError
+from ccmma_cli.kinematics import positions_population
+from ccmma_cli.objective import Objective
+from ccmma_cli.result import CalibrationModel
+
+DEFAULT_DRAWS = 10_000
+COVERAGE = 0.95
+POINT_BLOCK = 64        # points per kernel call: (M, 64, 3) float64 is 15 MB at M = 10,000
+DRAW_BLOCK = 512        # draws per kernel call for a session's centroids
+MIN_T_PROBINGS = 6      # fewer probings per hole: normal centroid scatter instead of the t
+
+
+@dataclass(frozen=True, eq=False)
+class ParameterDistribution:
+    """N(x_hat, Sigma) over the identified errors; the fixed ones stay at x_hat (zero)."""
+
+    x_hat: np.ndarray           # (5J,) the calibrated errors, mm / rad
+    free_index: np.ndarray      # (n,) indices of the identified errors in the 5J vector
+    names: tuple[str, ...]      # (n,) their names
+    covariance: np.ndarray      # (n, n), mm / rad
+
+    def factor(self) -> np.ndarray:
+        """L with L L^T = Sigma (Cholesky; the clipped eigen-factor if Sigma is only semi-definite)."""
+        if self.covariance.size == 0:
+            return np.zeros((0, 0))
+        try:
+            return np.linalg.cholesky(self.covariance)
+        except np.linalg.LinAlgError:
+            w, V = np.linalg.eigh(self.covariance)
+            return V * np.sqrt(np.clip(w, 0.0, None))
+
+    def draw(self, z: np.ndarray) -> np.ndarray:
+        """(M, n) standard normals -> (M, 5J) error vectors."""
+        L = self.factor()
+        pop = np.repeat(self.x_hat[None, :], z.shape[0], axis=0)
+        pop[:, self.free_index] += z @ L.T
+        return pop
+
+
+def parameter_distribution(cal: CalibrationModel, scale: float = 1.0) -> ParameterDistribution:
+    """The calibration's N(x_hat, Sigma); `scale` multiplies Sigma (1 for any stated result; the
+    coverage check uses others to show that it can fail)."""
+    doc = cal.document
+    names = list(doc.get("identified") or [])
+    cov = doc.get("covariance")
+    if cov is None:
+        raise CalibrationError("the calibration has no covariance of its identified errors (written before "
+                               "ccmma stated uncertainties, or fitted without degrees of freedom)", path=cal.source,
+                               field="covariance", fix="calibrate again with this ccmma")
+    cov = np.asarray(cov, dtype=np.float64)
+    if cov.shape != (len(names), len(names)) or not np.all(np.isfinite(cov)):
+        raise CalibrationError(f"expected a finite {len(names)} x {len(names)} matrix over 'identified', found "
+                               f"shape {cov.shape}", path=cal.source, field="covariance",
+                               fix="the calibration file is damaged; calibrate again")
+    all_names = cal.arm.parameter_names
+    unknown = [n for n in names if n not in all_names]
+    if unknown:
+        raise CalibrationError(f"unknown parameter name(s) {unknown}", path=cal.source, field="identified",
+                               fix="the calibration file is damaged; calibrate again")
+    free = np.array([all_names.index(n) for n in names], dtype=np.int64)
+    return ParameterDistribution(x_hat=np.ascontiguousarray(cal.errors.ravel(), dtype=np.float64), free_index=free,
+                                 names=tuple(names), covariance=cov * float(scale))
+
+
+@dataclass(frozen=True)
+class ReadingNoise:
+    """What a single point's reading noise is taken from."""
+
+    source: str                         # 'arm config reading_u' or 'calibration residual scatter'
+    reading_u: tuple[float, ...] | None  # per joint, mm / rad (source 'arm config reading_u')
+    scatter_mm: float | None            # per coordinate (source 'calibration residual scatter')
+
+    def describe(self) -> str:
+        if self.reading_u is not None:
+            return "reading noise from the arm config's reading_u (" + ", ".join(f"{u:g}" for u in self.reading_u) \
+                + " mm / rad per joint)"
+        return (f"reading noise from the calibration's residual scatter ({self.scatter_mm:.4g} mm per coordinate; "
+                "the arm config gives no reading_u)")
+
+    def to_dict(self) -> dict:
+        return {"source": self.source, "reading_u": None if self.reading_u is None else list(self.reading_u),
+                "scatter_mm": self.scatter_mm}
+
+
+def reading_noise(cal: CalibrationModel) -> ReadingNoise:
+    if cal.arm.reading_u is not None:
+        return ReadingNoise("arm config reading_u", tuple(float(u) for u in cal.arm.reading_u), None)
+    s = cal.document.get("residual_scatter_mm")
+    if s is None or not (isinstance(s, int | float) and math.isfinite(s) and s >= 0):
+        raise CalibrationError("neither the arm config's reading_u nor the calibration's residual scatter is known",
+                               path=cal.source, field="residual_scatter_mm",
+                               fix="add reading_u to every joint of the arm config and calibrate again")
+    return ReadingNoise("calibration residual scatter", None, float(s))
+
+
+def reading_columns(arm: ArmModel) -> np.ndarray:
+    """(J,) index in the 5J error vector that a reading error of each joint equals: theta_j for a
+    revolute joint, d_j for a prismatic one (see the module doc)."""
+    return np.array([5 * j + (4 if arm.revolute[j] else 1) for j in range(arm.n_joints)], dtype=np.int64)
+
+
+def coverage_radius(distances: np.ndarray, p: float = COVERAGE) -> np.ndarray:
+    """(M, ...) non-negative distances -> (...): the ceil(p M)-th smallest along axis 0."""
+    M = distances.shape[0]
+    k = min(M - 1, max(0, math.ceil(p * M) - 1))
+    return np.partition(distances, k, axis=0)[k]
+
+
+def _check_draws(draws: int) -> int:
+    if isinstance(draws, bool) or not isinstance(draws, int | np.integer) or draws < 100:
+        raise CalibrationError(f"expected a whole number of draws >= 100, found {draws!r}", field="--draws",
+                               fix=f"give --draws {DEFAULT_DRAWS} (JCGM 101's usual M)")
+    return int(draws)
+
+
+@dataclass(frozen=True, eq=False)
+class PointUncertainty:
+    """Per point: standard uncertainties of x, y, z and the 95 % coverage radius, mm."""
+
+    points_mm: np.ndarray     # (N, 3) the measured points (calibrated errors, recorded readings)
+    u_mm: np.ndarray          # (N, 3)
+    U95_mm: np.ndarray        # (N,)
+    draws: int
+    seed: int | None
+    noise: ReadingNoise
+
+
+def point_uncertainty(cal: CalibrationModel, readings: np.ndarray, draws: int = DEFAULT_DRAWS,
+                      rng: np.random.Generator | None = None, seed: int | None = None,
+                      scale: float = 1.0) -> PointUncertainty:
+    """Monte Carlo uncertainty of every point measured from (N, J) readings (mm / rad)."""
+    draws = _check_draws(draws)
+    rng = np.random.default_rng(seed) if rng is None else rng
+    arm = cal.arm
+    q = np.ascontiguousarray(readings, dtype=np.float64)
+    dist = parameter_distribution(cal, scale)
+    noise = reading_noise(cal)
+    z = rng.standard_normal((draws, dist.free_index.size))
+    pop = dist.draw(z)
+    shift = None
+    if noise.reading_u is not None:
+        pop[:, reading_columns(arm)] += rng.standard_normal((draws, arm.n_joints)) * np.asarray(noise.reading_u)
+    else:
+        shift = rng.standard_normal((draws, 1, 3)) * noise.scatter_mm
+    pop = np.ascontiguousarray(pop)
+    est = positions_population(arm, q, dist.x_hat[None, :])[0]
+    N = q.shape[0]
+    u = np.empty((N, 3))
+    U95 = np.empty(N)
+    for b in range(0, N, POINT_BLOCK):
+        sl = slice(b, min(N, b + POINT_BLOCK))
+        dev = positions_population(arm, q[sl], pop)
+        dev -= est[None, sl, :]
+        if shift is not None:
+            dev += shift
+        u[sl] = dev.std(axis=0, ddof=1)
+        U95[sl] = coverage_radius(np.sqrt(np.einsum("mni,mni->mn", dev, dev)))
+    return PointUncertainty(points_mm=est, u_mm=u, U95_mm=U95, draws=draws, seed=seed, noise=noise)
+
+
+POINT_COLUMNS = ("u_x_mm", "u_y_mm", "u_z_mm", "U95_mm")
+
+
+def point_columns(pu: PointUncertainty) -> dict:
+    """The four columns `measure --uncertainty` adds after z_mm."""
+    return dict(zip(POINT_COLUMNS, (pu.u_mm[:, 0], pu.u_mm[:, 1], pu.u_mm[:, 2], pu.U95_mm), strict=True))
+
+
+def point_summary(pu: PointUncertainty) -> dict:
+    """What `measure --uncertainty --json` reports beside the points file (plain types)."""
+    return {"method": "JCGM 101 Monte Carlo", "draws": pu.draws, "seed": pu.seed, "coverage": COVERAGE,
+            "noise": pu.noise.to_dict(), "noise_description": pu.noise.describe(), "columns": list(POINT_COLUMNS),
+            "U95_mm_median": float(np.median(pu.U95_mm)), "U95_mm_max": float(pu.U95_mm.max()),
+            "u_mm_max": float(pu.u_mm.max())}
+
+
+# ------------------------------------------------------------------------------ lengths of a session
+
+@dataclass(frozen=True, eq=False)
+class LengthUncertainty:
+    """Per hole pair of a board session (the Objective's pair order): the measured length (the
+    distance of the two centroids with the calibrated errors), its error against the certified
+    length, the standard uncertainty and the 95 % half-width, mm."""
+
+    placement: np.ndarray     # (K,)
+    hole_a: np.ndarray        # (K,)
+    hole_b: np.ndarray        # (K,)
+    length_mm: np.ndarray     # (K,) measured
+    certified_mm: np.ndarray  # (K,)
+    error_mm: np.ndarray      # (K,) measured - certified
+    u_mm: np.ndarray          # (K,)
+    U95_mm: np.ndarray        # (K,)
+    u_parameters_mm: np.ndarray   # (K,) the part from the parameter draws alone ...
+    U95_parameters_mm: np.ndarray  # (K,) ... and its 95 % half-width
+    draws: int
+    seed: int | None
+
+    @property
+    def covered(self) -> np.ndarray:
+        return np.abs(self.error_mm) <= self.U95_mm
+
+    @property
+    def coverage(self) -> float:
+        return float(np.mean(self.covered)) if self.covered.size else float("nan")
+
+    @property
+    def coverage_parameters(self) -> float:
+        """The fraction of rows whose |E| is within the parameter part's 95 % half-width alone."""
+        return float(np.mean(np.abs(self.error_mm) <= self.U95_parameters_mm)) if self.error_mm.size else float("nan")
+
+    def rows(self) -> list[dict]:
+        return [{"placement": int(self.placement[k]), "holes": [int(self.hole_a[k]), int(self.hole_b[k])],
+                 "length_mm": float(self.length_mm[k]), "certified_mm": float(self.certified_mm[k]),
+                 "error_mm": float(self.error_mm[k]), "u_mm": float(self.u_mm[k]), "U95_mm": float(self.U95_mm[k]),
+                 "u_parameters_mm": float(self.u_parameters_mm[k]), "U95_parameters_mm": float(self.U95_parameters_mm[k]),
+                 "covered": bool(self.covered[k])}
+                for k in range(self.length_mm.size)]
+
+    def summary(self) -> dict:
+        return {"rows": int(self.length_mm.size), "covered": int(np.sum(self.covered)), "fraction_covered":
+                self.coverage, "draws": self.draws, "seed": self.seed,
+                "u_mm_max": float(self.u_mm.max()) if self.u_mm.size else float("nan"),
+                "U95_mm_max": float(self.U95_mm.max()) if self.U95_mm.size else float("nan")}
+
+
+def centroid_scatter(positions_mm: np.ndarray, objective: Objective, M: int, rng: np.random.Generator) -> np.ndarray:
+    """(M, G, 3) draws of each hole centroid's own error (see the module doc)."""
+    d = objective.design
+    G = d.n_groups
+    z = rng.standard_normal((M, G, 3))
+    out = np.empty((M, G, 3))
+    for g in range(G):
+        idx = d.order[d.group_start[g]:d.group_start[g + 1]]
+        p = positions_mm[idx]
+        n = p.shape[0]
+        r = p - p.mean(axis=0)
+        scatter = r.T @ r                     # Lambda, the scatter matrix
+        if n >= MIN_T_PROBINGS:
+            nu = n - 3
+            L = _psd_factor(scatter / (n * nu))
+            out[:, g] = (z[:, g] @ L.T) * np.sqrt(nu / rng.chisquare(nu, size=M))[:, None]
+        else:
+            L = _psd_factor(scatter / (n * max(n - 1, 1)))
+            out[:, g] = z[:, g] @ L.T
+    return out
+
+
+def _psd_factor(S: np.ndarray) -> np.ndarray:
+    w, V = np.linalg.eigh(S)
+    return V * np.sqrt(np.clip(w, 0.0, None))
+
+
+def _centroids(objective: Objective, pop: np.ndarray) -> np.ndarray:
+    """(P, 5J) -> (P, G, 3) hole centroids, DRAW_BLOCK draws per kernel call."""
+    d = objective.design
+    out = np.empty((pop.shape[0], d.n_groups, 3))
+    for b in range(0, pop.shape[0], DRAW_BLOCK):
+        pos = objective.positions(pop[b:b + DRAW_BLOCK])[:, d.order, :]
+        out[b:b + DRAW_BLOCK] = np.add.reduceat(pos, d.group_start[:-1], axis=1) / d.group_count[None, :, None]
+    return out
+
+
+def length_uncertainty(cal: CalibrationModel, session, draws: int = DEFAULT_DRAWS,
+                       rng: np.random.Generator | None = None, seed: int | None = None,
+                       scale: float = 1.0, objective: Objective | None = None) -> LengthUncertainty:
+    """Monte Carlo uncertainty of every length row (hole pair of one placement) of a board session.
+    `scale` multiplies the parameter covariance (1 for a stated result)."""
+    draws = _check_draws(draws)
+    rng = np.random.default_rng(seed) if rng is None else rng
+    objective = Objective.from_session(cal.arm, session) if objective is None else objective
+    d = objective.design
+    dist = parameter_distribution(cal, scale)
+    pop = dist.draw(rng.standard_normal((draws, dist.free_index.size)))
+    est = objective.stats(dist.x_hat)
+    cents = _centroids(objective, pop)                        # (M, G, 3)
+    own = centroid_scatter(est.positions_mm, objective, draws, rng)
+    length = est.length_errors_mm + d.pair_dist_mm
+
+    def lengths(c):
+        diff = c[:, d.pair_a] - c[:, d.pair_b]
+        return np.sqrt(np.einsum("mki,mki->mk", diff, diff))
+
+    L_par = lengths(cents)
+    L_all = lengths(cents + own)
+    return LengthUncertainty(
+        placement=d.group_placement[d.pair_a].copy(), hole_a=d.group_hole[d.pair_a].copy(),
+        hole_b=d.group_hole[d.pair_b].copy(), length_mm=length, certified_mm=d.pair_dist_mm.copy(),
+        error_mm=est.length_errors_mm.copy(), u_mm=L_all.std(axis=0, ddof=1),
+        U95_mm=coverage_radius(np.abs(L_all - length[None, :])), u_parameters_mm=L_par.std(axis=0, ddof=1),
+        U95_parameters_mm=coverage_radius(np.abs(L_par - length[None, :])), draws=draws, seed=seed)
+
+
+def linear_length_uncertainty(cal: CalibrationModel, session, objective: Objective | None = None,
+                              step: float = 1e-3) -> dict:
+    """The GUM's linear propagation for the same lengths: u^2 = g^T Sigma g + u_a^T (C_a + C_b) u_a,
+    g the central-difference gradient of each length in the identified errors (steps of `step`
+    standard uncertainties), u_a the unit vector between the centroids and C_g the covariance of
+    a centroid's own scatter (the t's ν/(ν - 2) times its scale). Returns the parameter part and
+    the total, mm, per pair."""
+    objective = Objective.from_session(cal.arm, session) if objective is None else objective
+    d = objective.design
+    dist = parameter_distribution(cal)
+    n = dist.free_index.size
+    h = step * np.sqrt(np.clip(np.diag(dist.covariance), 1e-30, None))
+    pop = np.repeat(dist.x_hat[None, :], 2 * n, axis=0)
+    pop[2 * np.arange(n), dist.free_index] += h
+    pop[2 * np.arange(n) + 1, dist.free_index] -= h
+    c = _centroids(objective, pop)
+    diff = c[:, d.pair_a] - c[:, d.pair_b]
+    Lk = np.linalg.norm(diff, axis=2)                          # (2n, K)
+    g = ((Lk[0::2] - Lk[1::2]) / (2 * h)[:, None]).T           # (K, n)
+    var_par = np.einsum("kn,nm,km->k", g, dist.covariance, g)
+    est = objective.stats(dist.x_hat)
+    C = np.empty((d.n_groups, 3, 3))
+    for gi in range(d.n_groups):
+        idx = d.order[d.group_start[gi]:d.group_start[gi + 1]]
+        p = est.positions_mm[idx]
+        m = p.shape[0]
+        r = p - p.mean(axis=0)
+        if m >= MIN_T_PROBINGS:
+            nu = m - 3
+            C[gi] = (r.T @ r) / (m * nu) * nu / (nu - 2) if nu > 2 else np.full((3, 3), np.inf)
+        else:
+            C[gi] = (r.T @ r) / (m * max(m - 1, 1))
+    e = est.centroids_mm[d.pair_a] - est.centroids_mm[d.pair_b]
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+    var_own = np.einsum("ki,kij,kj->k", e, C[d.pair_a] + C[d.pair_b], e)
+    return {"u_parameters_mm": np.sqrt(var_par), "u_mm": np.sqrt(var_par + var_own)}
+
+
+# ------------------------------------------------------------------------------ articulation range
+
+def range_warnings(cal: CalibrationModel, readings: np.ndarray) -> list[str]:
+    """One line per joint whose readings leave the range the calibration's session spanned
+    (`reading_range` of the calibration document): there errors the session could not identify
+    may move the probe, and the stated uncertainty does not count them."""
+    seen = cal.document.get("reading_range")
+    if not seen:
+        return ["the calibration does not record the articulation range it saw (written before ccmma stated "
+                "uncertainties): poses outside it cannot be flagged"]
+    q = np.asarray(readings, dtype=np.float64)
+    out = []
+    for j, r in enumerate(seen[: cal.arm.n_joints]):
+        lo, hi = float(r["min"]), float(r["max"])
+        outside = int(np.count_nonzero((q[:, j] < lo) | (q[:, j] > hi)))
+        if outside:
+            deg = cal.arm.revolute[j]
+            k = np.rad2deg if deg else float
+            unit = "deg" if deg else "mm"
+            out.append(f"joint {j + 1} ({cal.arm.joint_names[j]}): {outside} of {q.shape[0]} pose(s) outside the "
+                       f"range the calibration saw [{k(lo):.6g}, {k(hi):.6g}] {unit} (seen {k(q[:, j].min()):.6g} to "
+                       f"{k(q[:, j].max()):.6g}); errors its session could not identify may matter there and the "
+                       "stated uncertainty does not include them")
+    return out
