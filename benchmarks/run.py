@@ -9,7 +9,8 @@ Sections (one top-level key each in results.json; every target as {"target", "va
 3. floor       time to the noise floor (1.01 F* of the true errors) on the Table 2 session and on a
                wide-theta session: GSAA, GSAA + LM polish, differential evolution, dual annealing,
                least_squares;
-4. end_to_end  `ccmma calibrate` warm and cold against the dependency import time.
+4. end_to_end  `ccmma calibrate` warm and cold against the dependency import time;
+5. uncertainty the stated uncertainty's Monte Carlo: 10,000 draws x 500 points (benchmarks/uncertainty.py).
 
 Every figure is a median of several runs with its min and max; ratios are taken within one run
 (absolute times drift on a shared two-core machine: each section records the CPU time other
@@ -28,7 +29,7 @@ _ROOT = Path(__file__).resolve().parent.parent
 if str(_ROOT) not in sys.path:
     sys.path.insert(0, str(_ROOT))
 
-SECTIONS = ("kernel", "scaling", "floor", "end_to_end")
+SECTIONS = ("kernel", "scaling", "floor", "end_to_end", "uncertainty")
 
 
 def _machine() -> dict:
@@ -57,7 +58,7 @@ def main(argv=None) -> int:
 
     import numba
 
-    from benchmarks import end_to_end, floor, kernel, scaling
+    from benchmarks import end_to_end, floor, kernel, scaling, uncertainty
     from benchmarks.common import HERE, CpuMonitor, table, wait_for_quiet
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -72,7 +73,8 @@ def main(argv=None) -> int:
     unknown = sorted(set(only) - set(SECTIONS))
     if unknown:
         ap.error(f"unknown sections {unknown}; choose from {list(SECTIONS)}")
-    modules = {"kernel": kernel, "scaling": scaling, "floor": floor, "end_to_end": end_to_end}
+    modules = {"kernel": kernel, "scaling": scaling, "floor": floor, "end_to_end": end_to_end,
+               "uncertainty": uncertainty}
     max_wait = args.max_wait if args.max_wait is not None else (0.0 if args.quick else 20.0)
     t_start = time.perf_counter()
     results: dict = {"machine": _machine(), "mode": "quick" if args.quick else "full"}

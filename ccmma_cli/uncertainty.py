@@ -15,10 +15,12 @@ points is not that of independent readings. Without `reading_u` in the arm confi
 calibration's residual scatter s (per coordinate, mm), drawn as isotropic position noise per draw.
 
 Lengths of a board session: the distance of two hole centroids. Per draw the centroids are those of
-the drawn errors plus the centroid's own scatter: the mean of n probings (3-vectors) with unknown
-covariance is multivariate t with n - 3 degrees of freedom and scale Lambda / (n (n - 3)), Lambda the
-scatter matrix of the hole's positions about their centroid (the multivariate form of JCGM 101
-§6.4.9); holes of fewer than 6 probings use the normal N(c, S / n) (the t has no variance there).
+the drawn errors plus the centroid's own scatter, the mean of n probings (3-vectors) with unknown
+covariance: a multivariate t with n - 1 degrees of freedom and scale S / n, S the sample covariance
+of the hole's positions (JCGM 101 §6.4.9 for every direction: a length sees one projection of each
+centroid, and the projection of this t is exactly the t of the projected probings; the Bayesian
+n - 3 of the full 3-D mean is wider in every direction and was measured to over-cover, see
+docs/METROLOGY.md); holes of fewer than 4 probings use the normal N(c, S / n).
 
 Reported: u, the standard deviation of the M values; U95, the radius of the smallest sphere (for a
 length: the half-width of the interval) about the estimate that holds 95 % of the draws, taken as the
@@ -35,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ccmma_cli import _mc_kernels
 from ccmma_cli.arm import ArmModel
 from ccmma_cli.errors import CalibrationError
 from ccmma_cli.kinematics import positions_population
@@ -45,7 +48,7 @@ DEFAULT_DRAWS = 10_000
 COVERAGE = 0.95
 POINT_BLOCK = 64        # points per kernel call: (M, 64, 3) float64 is 15 MB at M = 10,000
 DRAW_BLOCK = 512        # draws per kernel call for a session's centroids
-MIN_T_PROBINGS = 6      # fewer probings per hole: normal centroid scatter instead of the t
+MIN_T_PROBINGS = 4      # fewer probings per hole: normal centroid scatter instead of the t
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,10 +140,14 @@ def reading_columns(arm: ArmModel) -> np.ndarray:
     return np.array([5 * j + (4 if arm.revolute[j] else 1) for j in range(arm.n_joints)], dtype=np.int64)
 
 
+def coverage_index(M: int, p: float = COVERAGE) -> int:
+    """0-based index of the ceil(p M)-th smallest of M values (JCGM 101 §7.7)."""
+    return min(M - 1, max(0, math.ceil(p * M) - 1))
+
+
 def coverage_radius(distances: np.ndarray, p: float = COVERAGE) -> np.ndarray:
     """(M, ...) non-negative distances -> (...): the ceil(p M)-th smallest along axis 0."""
-    M = distances.shape[0]
-    k = min(M - 1, max(0, math.ceil(p * M) - 1))
+    k = coverage_index(distances.shape[0], p)
     return np.partition(distances, k, axis=0)[k]
 
 
@@ -175,24 +182,25 @@ def point_uncertainty(cal: CalibrationModel, readings: np.ndarray, draws: int = 
     noise = reading_noise(cal)
     z = rng.standard_normal((draws, dist.free_index.size))
     pop = dist.draw(z)
-    shift = None
     if noise.reading_u is not None:
         pop[:, reading_columns(arm)] += rng.standard_normal((draws, arm.n_joints)) * np.asarray(noise.reading_u)
+        shift = np.zeros((draws, 3))
     else:
-        shift = rng.standard_normal((draws, 1, 3)) * noise.scatter_mm
+        shift = rng.standard_normal((draws, 3)) * noise.scatter_mm
     pop = np.ascontiguousarray(pop)
     est = positions_population(arm, q, dist.x_hat[None, :])[0]
     N = q.shape[0]
     u = np.empty((N, 3))
     U95 = np.empty(N)
+    k = coverage_index(draws)
     for b in range(0, N, POINT_BLOCK):
         sl = slice(b, min(N, b + POINT_BLOCK))
-        dev = positions_population(arm, q[sl], pop)
-        dev -= est[None, sl, :]
-        if shift is not None:
-            dev += shift
-        u[sl] = dev.std(axis=0, ddof=1)
-        U95[sl] = coverage_radius(np.sqrt(np.einsum("mni,mni->mn", dev, dev)))
+        B = sl.stop - sl.start
+        mean, sq, r2 = np.empty((B, 3)), np.empty((B, 3)), np.empty((B, draws))
+        _mc_kernels.point_moments(positions_population(arm, q[sl], pop), np.ascontiguousarray(est[sl]), shift, mean,
+                                  sq, r2)
+        u[sl] = np.sqrt(np.clip(sq, 0.0, None) / (draws - 1))
+        U95[sl] = np.sqrt(np.partition(r2, k, axis=1)[:, k])
     return PointUncertainty(points_mm=est, u_mm=u, U95_mm=U95, draws=draws, seed=seed, noise=noise)
 
 
@@ -272,14 +280,10 @@ def centroid_scatter(positions_mm: np.ndarray, objective: Objective, M: int, rng
         p = positions_mm[idx]
         n = p.shape[0]
         r = p - p.mean(axis=0)
-        scatter = r.T @ r                     # Lambda, the scatter matrix
+        L = _psd_factor((r.T @ r) / (n * max(n - 1, 1)))      # S / n
+        out[:, g] = z[:, g] @ L.T
         if n >= MIN_T_PROBINGS:
-            nu = n - 3
-            L = _psd_factor(scatter / (n * nu))
-            out[:, g] = (z[:, g] @ L.T) * np.sqrt(nu / rng.chisquare(nu, size=M))[:, None]
-        else:
-            L = _psd_factor(scatter / (n * max(n - 1, 1)))
-            out[:, g] = z[:, g] @ L.T
+            out[:, g] *= np.sqrt((n - 1) / rng.chisquare(n - 1, size=M))[:, None]
     return out
 
 
@@ -333,7 +337,7 @@ def linear_length_uncertainty(cal: CalibrationModel, session, objective: Objecti
     """The GUM's linear propagation for the same lengths: u^2 = g^T Sigma g + u_a^T (C_a + C_b) u_a,
     g the central-difference gradient of each length in the identified errors (steps of `step`
     standard uncertainties), u_a the unit vector between the centroids and C_g the covariance of
-    a centroid's own scatter (the t's ν/(ν - 2) times its scale). Returns the parameter part and
+    a centroid's own scatter (the t's nu / (nu - 2) times its scale). Returns the parameter part and
     the total, mm, per pair."""
     objective = Objective.from_session(cal.arm, session) if objective is None else objective
     d = objective.design
@@ -355,11 +359,9 @@ def linear_length_uncertainty(cal: CalibrationModel, session, objective: Objecti
         p = est.positions_mm[idx]
         m = p.shape[0]
         r = p - p.mean(axis=0)
+        C[gi] = (r.T @ r) / (m * max(m - 1, 1))
         if m >= MIN_T_PROBINGS:
-            nu = m - 3
-            C[gi] = (r.T @ r) / (m * nu) * nu / (nu - 2) if nu > 2 else np.full((3, 3), np.inf)
-        else:
-            C[gi] = (r.T @ r) / (m * max(m - 1, 1))
+            C[gi] *= (m - 1) / (m - 3)            # the t's variance, nu / (nu - 2)
     e = est.centroids_mm[d.pair_a] - est.centroids_mm[d.pair_b]
     e /= np.linalg.norm(e, axis=1, keepdims=True)
     var_own = np.einsum("ki,kij,kj->k", e, C[d.pair_a] + C[d.pair_b], e)

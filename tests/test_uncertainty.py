@@ -234,6 +234,13 @@ def coverage(trials: list[dict], scale: float, part: str = "full") -> float:
     return sum(t[scale]["covered_parameters"] for t in trials) / sum(t[scale]["rows_parameters"] for t in trials)
 
 
+def coverage_standard_error(trials: list[dict], scale: float) -> float:
+    """Of the parameter part's coverage, by calibration: its 45 rows share one parameter error, so
+    the calibrations, not the rows, are the independent trials."""
+    f = np.array([t[scale]["covered_parameters"] / t[scale]["rows_parameters"] for t in trials])
+    return float(f.std(ddof=1) / np.sqrt(f.size))
+
+
 N_TRIALS = int(os.environ.get("CCMMA_COVERAGE_TRIALS", "20"))
 BASE_SEED = int(os.environ.get("CCMMA_COVERAGE_SEED", "0"))
 
@@ -256,9 +263,13 @@ def in_band(value: float) -> bool:
 @pytest.mark.slow
 @pytest.mark.parametrize("scale, holds", [(1.0, True), (0.3, False)])
 def test_coverage_of_the_parameter_part_on_held_out_noise_free_sessions(trials, scale, holds):
-    """The calibration's covariance covers the length errors it causes 93-97 % of the time; the same
-    test with the covariance scaled by 0.3 fails (the test can fail)."""
-    assert in_band(coverage(trials, scale, "parameters")) == holds, coverage(trials, scale, "parameters")
+    """On noise-free held-out sessions every length error is the calibration's own, and the
+    parameter part of the stated uncertainty must cover it 95 % of the time: 0.95 lies within two
+    standard errors (by calibration) of the measured coverage. With the covariance scaled by 0.3
+    the same test fails (the test can fail). The realistic sessions cannot show this: there the
+    parameter part is about a quarter of u (docs/METROLOGY.md)."""
+    c, se = coverage(trials, scale, "parameters"), coverage_standard_error(trials, scale)
+    assert (abs(c - 0.95) <= 2 * se) == holds, (c, se)
 
 
 @pytest.mark.slow
@@ -305,3 +316,18 @@ def test_verify_uncertainty_rows_summary_and_range_warning(paper):
     r = run("verify", paper, PAPER, "--uncertainty", "--draws", "500")
     assert r.exit_code == 0, r.output
     assert "length rows have |E| <= U95" in r.stdout and "warning" not in r.stderr
+
+
+def test_the_moments_kernel_equals_its_numpy_twin():
+    from ccmma_cli import _mc_kernels
+    rng = np.random.default_rng(4)
+    M, B = 301, 19                        # B not a multiple of the kernel's chunk
+    pos = 1000.0 + rng.normal(scale=0.02, size=(M, B, 3))
+    est = 1000.0 + rng.normal(scale=0.01, size=(B, 3))
+    shift = rng.normal(scale=0.01, size=(M, 3))
+    mean, sq, r2 = np.empty((B, 3)), np.empty((B, 3)), np.empty((B, M))
+    _mc_kernels.point_moments(pos, est, shift, mean, sq, r2)
+    d = pos - est[None] + shift[:, None, :]
+    np.testing.assert_allclose(mean, d.mean(axis=0), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(sq, ((d - d.mean(axis=0)) ** 2).sum(axis=0), rtol=1e-9)
+    np.testing.assert_allclose(r2, np.einsum("mni,mni->nm", d, d), rtol=1e-12)
