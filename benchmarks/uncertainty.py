@@ -8,7 +8,6 @@ config, and the fallback residual scatter)."""
 from __future__ import annotations
 
 import numba
-import numpy as np
 
 from benchmarks.common import TABLE2_SESSION, mmm, table, target, time_calls
 from ccmma_cli import uncertainty as unc

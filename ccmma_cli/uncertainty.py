@@ -258,8 +258,8 @@ class LengthUncertainty:
         return [{"placement": int(self.placement[k]), "holes": [int(self.hole_a[k]), int(self.hole_b[k])],
                  "length_mm": float(self.length_mm[k]), "certified_mm": float(self.certified_mm[k]),
                  "error_mm": float(self.error_mm[k]), "u_mm": float(self.u_mm[k]), "U95_mm": float(self.U95_mm[k]),
-                 "u_parameters_mm": float(self.u_parameters_mm[k]), "U95_parameters_mm": float(self.U95_parameters_mm[k]),
-                 "covered": bool(self.covered[k])}
+                 "u_parameters_mm": float(self.u_parameters_mm[k]),
+                 "U95_parameters_mm": float(self.U95_parameters_mm[k]), "covered": bool(self.covered[k])}
                 for k in range(self.length_mm.size)]
 
     def summary(self) -> dict:
@@ -269,7 +269,8 @@ class LengthUncertainty:
                 "U95_mm_max": float(self.U95_mm.max()) if self.U95_mm.size else float("nan")}
 
 
-def centroid_scatter(positions_mm: np.ndarray, objective: Objective, M: int, rng: np.random.Generator) -> np.ndarray:
+def centroid_scatter(positions_mm: np.ndarray, objective: Objective, M: int,
+                     rng: np.random.Generator) -> np.ndarray:
     """(M, G, 3) draws of each hole centroid's own error (see the module doc)."""
     d = objective.design
     G = d.n_groups

@@ -182,8 +182,8 @@ def test_monte_carlo_length_uncertainty_agrees_with_the_gum_within_10_percent(pa
     lin = unc.linear_length_uncertainty(paper_model, s)
     ratio = lu.u_mm / lin["u_mm"]
     ratio_par = lu.u_parameters_mm / lin["u_parameters_mm"]
-    print("MC / GUM, total: %.3f..%.3f, parameters: %.3f..%.3f" % (ratio.min(), ratio.max(), ratio_par.min(),
-                                                                     ratio_par.max()))
+    print(f"MC / GUM, total: {ratio.min():.3f}..{ratio.max():.3f}, parameters: {ratio_par.min():.3f}.."
+          f"{ratio_par.max():.3f}")
     assert np.all(np.abs(ratio - 1) <= 0.10)
     assert np.all(np.abs(ratio_par - 1) <= 0.10)
     # and the Monte Carlo is not trivially the linear formula: the parameter part is a real share
