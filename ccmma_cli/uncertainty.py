@@ -46,7 +46,7 @@ from ccmma_cli.result import CalibrationModel
 
 DEFAULT_DRAWS = 10_000
 COVERAGE = 0.95
-POINT_BLOCK = 64        # points per kernel call: (M, 64, 3) float64 is 15 MB at M = 10,000
+POINT_BLOCK = 32        # points per kernel call: (M, 32, 3) float64 is 7.7 MB at M = 10,000
 DRAW_BLOCK = 512        # draws per kernel call for a session's centroids
 MIN_T_PROBINGS = 4      # fewer probings per hole: normal centroid scatter instead of the t
 
