@@ -26,7 +26,7 @@ ARM_FORMAT_VERSION = 1
 
 _TOP_KEYS = {"format", "format_version", "name", "joints", "tool_mm", "description", "assumptions",
              "tool_cte_per_K", "tip_diameter_mm"}
-_JOINT_KEYS = {"type", "name", "l", "d", "alpha", "beta", "theta", "range", "range_deg", "cte_per_K"}
+_JOINT_KEYS = {"type", "name", "l", "d", "alpha", "beta", "theta", "range", "range_deg", "cte_per_K", "reading_u"}
 MAX_CTE_PER_K = 1e-3     # far beyond any solid (aluminium 23e-6, PTFE 1.3e-4): a typo, not a material
 
 
@@ -57,10 +57,15 @@ class ArmModel:
     cte_per_K: np.ndarray | None = None   # (J,) expansion of each joint's l and d; None: all 0
     tool_cte_per_K: float = 0.0           # expansion of tool_mm
     tip_diameter_mm: float = 0.0          # ball tip diameter; 0 for a needle (sphere sessions, METROLOGY)
+    reading_u: np.ndarray | None = None   # (J,) standard uncertainty of each reading (mm / rad), or None
 
     def __post_init__(self) -> None:
         cte = np.zeros(len(self.joint_types)) if self.cte_per_K is None else self.cte_per_K
         object.__setattr__(self, "cte_per_K", _readonly(cte))
+        if self.reading_u is not None:
+            object.__setattr__(self, "reading_u", _readonly(self.reading_u))
+            if self.reading_u.shape != (len(self.joint_types),):
+                raise ConfigError("inconsistent arm arrays (reading_u)", path=self.source or self.name)
         object.__setattr__(self, "nominal", _readonly(self.nominal))
         object.__setattr__(self, "ranges", _readonly(self.ranges))
         object.__setattr__(self, "tool_mm", _readonly(self.tool_mm))
@@ -105,6 +110,8 @@ class ArmModel:
             entry["range"] = [float(self.ranges[j, 0]), float(self.ranges[j, 1])]
             if self.cte_per_K[j]:
                 entry["cte_per_K"] = float(self.cte_per_K[j])
+            if self.reading_u is not None:
+                entry["reading_u"] = float(self.reading_u[j])
             joints.append(entry)
         out = {"format": ARM_FORMAT, "format_version": ARM_FORMAT_VERSION, "name": self.name,
                "joints": joints, "tool_mm": [float(v) for v in self.tool_mm]}
@@ -185,7 +192,7 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
     joints = doc.get("joints")
     if not isinstance(joints, list) or not joints:
         raise ConfigError("expected a non-empty list of joints", path=path, field="joints")
-    types, names, nominal, ranges, cte = [], [], [], [], []
+    types, names, nominal, ranges, cte, reading_u = [], [], [], [], [], []
     for j, jd in enumerate(joints):
         where = f"joints[{j}]"
         if not isinstance(jd, dict):
@@ -219,8 +226,20 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
         else:
             raise ConfigError("missing the reading range", path=path, field=f"{where}.range",
                               fix="add 'range: [lo, hi]' (mm or rad) or 'range_deg' for a revolute joint")
+        if "reading_u" in jd:
+            u = _number(jd["reading_u"], path, f"{where}.reading_u")
+            if not u > 0:
+                raise ConfigError(f"expected a standard uncertainty > 0 ({'rad' if jtype == 'revolute' else 'mm'}), "
+                                  f"found {u!r}", path=path, field=f"{where}.reading_u",
+                                  fix="give the encoder's standard uncertainty, or remove the key on every joint")
+            reading_u.append(u)
     if len(set(names)) != len(names):
         raise ConfigError(f"joint names must be unique, found {names}", path=path, field="joints")
+    if reading_u and len(reading_u) != len(joints):
+        missing = [j for j, jd in enumerate(joints) if "reading_u" not in jd]
+        raise ConfigError(f"reading_u is given for {len(reading_u)} of {len(joints)} joints", path=path,
+                          field=f"joints[{missing[0]}].reading_u",
+                          fix="give reading_u (mm or rad, one standard uncertainty) on every joint or on none")
     tool = doc.get("tool_mm", [0.0, 0.0, 0.0])
     if not isinstance(tool, list | tuple) or len(tool) != 3:
         raise ConfigError(f"expected three numbers [x, y, z] in mm, found {tool!r}", path=path,
@@ -239,7 +258,8 @@ def arm_from_dict(doc, source: str = "<dict>") -> ArmModel:
     return ArmModel(name=name, joint_types=tuple(types), joint_names=tuple(names),
                     nominal=np.array(nominal), ranges=np.array(ranges), tool_mm=np.array(tool),
                     description=desc, assumptions=tuple(assumptions), source=source, cte_per_K=np.array(cte),
-                    tool_cte_per_K=_cte(doc.get("tool_cte_per_K", 0.0), path, "tool_cte_per_K"), tip_diameter_mm=tip)
+                    tool_cte_per_K=_cte(doc.get("tool_cte_per_K", 0.0), path, "tool_cte_per_K"), tip_diameter_mm=tip,
+                    reading_u=np.array(reading_u) if reading_u else None)
 
 
 def _cte(value, path, field) -> float:
