@@ -17,14 +17,14 @@ calibration's residual scatter s (per coordinate, mm), drawn as isotropic positi
 Lengths of a board session: the distance of two hole centroids. Per draw the centroids are those of
 the drawn errors plus the centroid's own scatter, the mean of n probings (3-vectors) with unknown
 covariance: a multivariate t with n - 1 degrees of freedom and scale S / n, S the sample covariance
-of the hole's positions (JCGM 101 §6.4.9 for every direction: a length sees one projection of each
+of the hole's positions (JCGM 101, clause 6.4.9 for every direction: a length sees one projection of each
 centroid, and the projection of this t is exactly the t of the projected probings; the Bayesian
 n - 3 of the full 3-D mean is wider in every direction and was measured to over-cover, see
 docs/METROLOGY.md); holes of fewer than 4 probings use the normal N(c, S / n).
 
 Reported: u, the standard deviation of the M values; U95, the radius of the smallest sphere (for a
 length: the half-width of the interval) about the estimate that holds 95 % of the draws, taken as the
-ceil(0.95 M)-th smallest distance (JCGM 101 §7.7).
+ceil(0.95 M)-th smallest distance (JCGM 101, clause 7.7).
 
 Everything random comes from one np.random.Generator, drawn in a fixed order before any kernel
 call: the same seed and M give the same result, bit for bit, on any thread count and block size.
@@ -141,7 +141,7 @@ def reading_columns(arm: ArmModel) -> np.ndarray:
 
 
 def coverage_index(M: int, p: float = COVERAGE) -> int:
-    """0-based index of the ceil(p M)-th smallest of M values (JCGM 101 §7.7)."""
+    """0-based index of the ceil(p M)-th smallest of M values (JCGM 101, clause 7.7)."""
     return min(M - 1, max(0, math.ceil(p * M) - 1))
 
 
