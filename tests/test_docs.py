@@ -169,11 +169,12 @@ def test_every_citation_names_an_existing_file_and_section():
 
 
 def test_user_facing_texts_cite_docs_that_exist():
-    """The strings the issue named: calibrate's table, simulate --help, the session reader's fixes."""
+    """The strings the issue named: calibrate's table (render.py), simulate --help, the session reader's fixes."""
     import ccmma_cli.cli as cli
+    import ccmma_cli.render as render
     import ccmma_cli.report as report
     import ccmma_cli.session as session
-    for module, fragment in ((cli, "docs/MODEL.md §6"), (cli, "docs/MODEL.md §2, Table 2"),
+    for module, fragment in ((render, "docs/MODEL.md §6"), (cli, "docs/MODEL.md §2, Table 2"),
                              (report, "docs/MODEL.md §6"), (session, "docs/FORMATS.md §2")):
         src = Path(module.__file__).read_text(encoding="utf-8")
         assert fragment in src, (module.__name__, fragment)
@@ -216,8 +217,8 @@ def test_renaming_a_section_breaks_a_citation(tmp_path):
     assert "\n## 6. The statistics\n" in model
     (tmp_path / "docs" / "MODEL.md").write_text(model.replace("\n## 6. The statistics\n", "\n## 10. The statistics\n"),
                                                 encoding="utf-8")
-    cli_src = (REPO / "ccmma_cli" / "cli.py").read_text(encoding="utf-8")
-    problems = check_citations(cli_src, tmp_path / "cli.py", tmp_path)
+    cli_src = (REPO / "ccmma_cli" / "render.py").read_text(encoding="utf-8")   # calibrate's table cites §6
+    problems = check_citations(cli_src, tmp_path / "render.py", tmp_path)
     assert any("§6" in p for p in problems), problems
 
 
