@@ -160,38 +160,24 @@ def qualify(arm: ArmModel, errors: np.ndarray, readings: np.ndarray, hole: np.nd
                     objective_before=float(r0 @ r0), objective_after=F, iterations=it, dof=dof)
 
 
-def pooled(sessions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Several sessions as one set of samples: each file's placements stay separate placements and
-    each keeps its own board (its holes numbered after the previous files'), so that distances are
-    only ever taken between holes of one placement of one file. (readings, hole, placement, board)."""
-    readings, holes, places, boards = [], [], [], []
-    hole_offset = place_offset = 0
-    for s in sessions:
-        readings.append(s.readings)
-        holes.append(s.hole + hole_offset)
-        places.append(s.placement + place_offset)
-        boards.append(s.board_positions_mm)
-        hole_offset += s.board_positions_mm.shape[0]
-        place_offset += int(s.placement.max()) + 1
-    return (np.concatenate(readings), np.concatenate(holes), np.concatenate(places),
-            np.concatenate(boards, axis=0))
-
-
 def qualify_sessions(arm: ArmModel, errors: np.ndarray, sessions, tolerance: float) -> ProbeFit:
-    readings, hole, placement, board = pooled(sessions)
-    return qualify(arm, errors, readings, hole, placement, board, tolerance,
-                   source=", ".join(s.source for s in sessions))
+    """`qualify` on one or more sessions, pooled as calibrate pools them (session.pool_sessions: each
+    file's placements numbered after the previous files', each with its own board)."""
+    from ccmma_cli.session import pool_sessions
+    s = pool_sessions(sessions)
+    return qualify(arm, errors, s.readings, s.hole, s.placement, s.design_board, tolerance,
+                   source=", ".join(one.source for one in sessions))
 
 
 def probe_document(fit: ProbeFit, previous_tool_mm, calibration_path: str, calibration_sha256: str, sessions) -> dict:
     """The `probe` mapping of the new calibration (plain types)."""
-    hole_base = np.cumsum([0] + [s.board_positions_mm.shape[0] for s in sessions])
+    # the placement numbering of session.pool_sessions, back to each file's own
     place_base = np.cumsum([0] + [int(s.placement.max()) + 1 for s in sessions])
 
     def where(row):
         f = int(np.searchsorted(place_base, row["placement"], side="right") - 1)
         return {"session": sessions[f].source, "placement": row["placement"] - int(place_base[f]),
-                "hole": row["hole"] - int(hole_base[f]), "samples": row["samples"]}
+                "hole": row["hole"], "samples": row["samples"]}
 
     from pathlib import Path
     return {
