@@ -10,6 +10,12 @@ parameters of joint j and M_j is Rz(q_j) for a revolute joint or Tz(q_j) for a p
 (both commute with the leading Rz(theta_j)). C_j depends on the individual only and M_j on the
 sample only, so the readings' sin/cos are computed once per session and every individual folds
 its errors into J constant transforms.
+
+Temperatures (docs/METROLOGY.md §1) enter as per-sample length factors: `lscale` (J + 1, Ns) holds
+for each joint j the factor of its constant lengths l_j and d_j (the translation of C_j) and in
+row J the factor of the tool offset, per sample in the kernel's sample order; `lon` (J + 1,) int64
+says which rows apply. A row that is off is never read (Ns may then be 1), and its loop is the
+plain one: a session without temperatures is computed by exactly the arithmetic it was before.
 """
 
 from __future__ import annotations
@@ -59,16 +65,19 @@ def _joint_constants(nominal, errors, out):
 
 
 @njit(cache=True)
-def _probe(n, trig, jtype, C, tool):
-    """Probe position of sample n for one individual's constants C (J, 12)."""
+def _probe(n, trig, jtype, C, tool, lscale, lon):
+    """Probe position of sample n for one individual's constants C (J, 12); lscale (J + 1, N)
+    and lon as in the module docstring."""
     J = C.shape[0]
-    x = tool[0]
-    y = tool[1]
-    z = tool[2]
+    f = lscale[J, n] if lon[J] == 1 else 1.0
+    x = tool[0] * f
+    y = tool[1] * f
+    z = tool[2] * f
     for j in range(J - 1, -1, -1):
-        nx = C[j, 0] * x + C[j, 1] * y + C[j, 2] * z + C[j, 9]
-        ny = C[j, 3] * x + C[j, 4] * y + C[j, 5] * z + C[j, 10]
-        nz = C[j, 6] * x + C[j, 7] * y + C[j, 8] * z + C[j, 11]
+        f = lscale[j, n] if lon[j] == 1 else 1.0
+        nx = C[j, 0] * x + C[j, 1] * y + C[j, 2] * z + C[j, 9] * f
+        ny = C[j, 3] * x + C[j, 4] * y + C[j, 5] * z + C[j, 10] * f
+        nz = C[j, 6] * x + C[j, 7] * y + C[j, 8] * z + C[j, 11] * f
         if jtype[j] == REVOLUTE:
             c = trig[n, j, 0]
             s = trig[n, j, 1]
@@ -83,32 +92,34 @@ def _probe(n, trig, jtype, C, tool):
 
 
 @njit(cache=True, parallel=True)
-def positions_population(trig, jtype, nominal, errors, tool, consts, out):
+def positions_population(trig, jtype, nominal, errors, tool, lscale, lon, consts, out):
     """Probe positions for a population.
 
     trig (N, J, 2): (cos q, sin q) for revolute columns, (q_mm, 0) for prismatic ones;
-    jtype (J,) int64; nominal (J*5,); errors (P, J*5); tool (3,); consts (P, J, 12) scratch;
-    out (P, N, 3) mm.
+    jtype (J,) int64; nominal (J*5,); errors (P, J*5); tool (3,); lscale (J + 1, N or 1) and
+    lon (J + 1,) the length factors (module docstring); consts (P, J, 12) scratch; out (P, N, 3) mm.
+    Multiplying by an exact 1.0 where a factor is off changes no bit.
     """
     P = errors.shape[0]
     N = trig.shape[0]
     for i in prange(P):
         _joint_constants(nominal, errors[i], consts[i])
         for n in range(N):
-            x, y, z = _probe(n, trig, jtype, consts[i], tool)
+            x, y, z = _probe(n, trig, jtype, consts[i], tool, lscale, lon)
             out[i, n, 0] = x
             out[i, n, 1] = y
             out[i, n, 2] = z
 
 
 @njit(cache=True, parallel=True, fastmath=OBJECTIVE_FASTMATH)
-def objective_population(trig_t, jtype, nominal, errors, tool, group_start, pair_a, pair_b,
+def objective_population(trig_t, jtype, nominal, errors, tool, lscale, lon, group_start, pair_a, pair_b,
                          pair_dist_mm, pair_weight, consts, centroids, block, out):
     """Distance error objective F (MODEL.md §4) for a population.
 
     trig_t (J, 2, N): the readings' (cos q, sin q) / (q, 0), joint-major so that one joint's
     values are contiguous over samples. Samples must be sorted by group (one group = one hole of
-    one placement): group g holds samples group_start[g] .. group_start[g+1]-1. pair_* list the
+    one placement): group g holds samples group_start[g] .. group_start[g+1]-1; lscale/lon the
+    length factors in that order (module docstring). pair_* list the
     hole pairs of each placement (indices into groups), their certified distance and weight
     n_a n_b / (n_a + n_b). consts (P, J, 12), centroids (P, G, 3) and block (P, 3, B) are
     scratch; out (P,) receives F.
@@ -148,6 +159,12 @@ def objective_population(trig_t, jtype, nominal, errors, tool, group_start, pair
                     xs[k] = tool[0]
                     ys[k] = tool[1]
                     zs[k] = tool[2]
+                if lon[J] == 1:
+                    ft = lscale[J]
+                    for k in range(nb):
+                        xs[k] *= ft[b + k]
+                        ys[k] *= ft[b + k]
+                        zs[k] *= ft[b + k]
                 for j in range(J - 1, -1, -1):
                     c0 = C[j, 0]
                     c1 = C[j, 1]
@@ -162,7 +179,35 @@ def objective_population(trig_t, jtype, nominal, errors, tool, group_start, pair
                     t1 = C[j, 10]
                     t2 = C[j, 11]
                     cq = trig_t[j, 0]
-                    if jtype[j] == REVOLUTE:
+                    if lon[j] == 1:
+                        # the temperature's factor on this joint's translation, sample by sample
+                        # (loops of their own, so that the plain ones below stay as they were)
+                        fj = lscale[j]
+                        if jtype[j] == REVOLUTE:
+                            sq = trig_t[j, 1]
+                            for k in range(nb):
+                                x = xs[k]
+                                y = ys[k]
+                                z = zs[k]
+                                f = fj[b + k]
+                                nx = c0 * x + c1 * y + c2 * z + t0 * f
+                                ny = c3 * x + c4 * y + c5 * z + t1 * f
+                                nz = c6 * x + c7 * y + c8 * z + t2 * f
+                                c = cq[b + k]
+                                s = sq[b + k]
+                                xs[k] = c * nx - s * ny
+                                ys[k] = s * nx + c * ny
+                                zs[k] = nz
+                        else:
+                            for k in range(nb):
+                                x = xs[k]
+                                y = ys[k]
+                                z = zs[k]
+                                f = fj[b + k]
+                                xs[k] = c0 * x + c1 * y + c2 * z + t0 * f
+                                ys[k] = c3 * x + c4 * y + c5 * z + t1 * f
+                                zs[k] = c6 * x + c7 * y + c8 * z + t2 * f + cq[b + k]
+                    elif jtype[j] == REVOLUTE:
                         sq = trig_t[j, 1]
                         for k in range(nb):
                             x = xs[k]
@@ -282,19 +327,23 @@ def constant_derivatives(nominal, errors, columns, out):
 
 
 @njit(cache=True)
-def _chain_block(trig_t, jtype, C, tool, b, nb, xs, ys, zs):
+def _chain_block(trig_t, jtype, C, tool, lscale, lon, b, nb, xs, ys, zs):
     """Probe positions of sorted samples b .. b+nb-1 for one individual's constants C into
-    xs/ys/zs[:nb], joint by joint (the arithmetic of `_probe`, in the same order).
+    xs/ys/zs[:nb], joint by joint (the arithmetic of `_probe`, in the same order, with the same
+    length factors lscale/lon: a factor that is off is an exact 1.0).
 
     `objective_population` keeps its own copy of this loop on purpose: it is compiled under the
     objective's fast-math flags, and calling a fast-math build of this function instead changed
     F in the last bits (measured: a different hash of F over 200 populations), which would move
     every GSAA trajectory."""
     J = jtype.shape[0]
+    ton = lon[J] == 1
+    ft = lscale[J]
     for k in range(nb):
-        xs[k] = tool[0]
-        ys[k] = tool[1]
-        zs[k] = tool[2]
+        f = ft[b + k] if ton else 1.0
+        xs[k] = tool[0] * f
+        ys[k] = tool[1] * f
+        zs[k] = tool[2] * f
     for j in range(J - 1, -1, -1):
         c0 = C[j, 0]
         c1 = C[j, 1]
@@ -308,6 +357,8 @@ def _chain_block(trig_t, jtype, C, tool, b, nb, xs, ys, zs):
         t0 = C[j, 9]
         t1 = C[j, 10]
         t2 = C[j, 11]
+        on = lon[j] == 1
+        fj = lscale[j]
         cq = trig_t[j, 0]
         if jtype[j] == REVOLUTE:
             sq = trig_t[j, 1]
@@ -315,9 +366,10 @@ def _chain_block(trig_t, jtype, C, tool, b, nb, xs, ys, zs):
                 x = xs[k]
                 y = ys[k]
                 z = zs[k]
-                nx = c0 * x + c1 * y + c2 * z + t0
-                ny = c3 * x + c4 * y + c5 * z + t1
-                nz = c6 * x + c7 * y + c8 * z + t2
+                f = fj[b + k] if on else 1.0
+                nx = c0 * x + c1 * y + c2 * z + t0 * f
+                ny = c3 * x + c4 * y + c5 * z + t1 * f
+                nz = c6 * x + c7 * y + c8 * z + t2 * f
                 c = cq[b + k]
                 s = sq[b + k]
                 xs[k] = c * nx - s * ny
@@ -328,9 +380,10 @@ def _chain_block(trig_t, jtype, C, tool, b, nb, xs, ys, zs):
                 x = xs[k]
                 y = ys[k]
                 z = zs[k]
-                xs[k] = c0 * x + c1 * y + c2 * z + t0
-                ys[k] = c3 * x + c4 * y + c5 * z + t1
-                zs[k] = c6 * x + c7 * y + c8 * z + t2 + cq[b + k]
+                f = fj[b + k] if on else 1.0
+                xs[k] = c0 * x + c1 * y + c2 * z + t0 * f
+                ys[k] = c3 * x + c4 * y + c5 * z + t1 * f
+                zs[k] = c6 * x + c7 * y + c8 * z + t2 * f + cq[b + k]
 
 
 @njit(cache=True)
@@ -537,7 +590,7 @@ def ik_first_solution(targets, q0, jtype, C, tool, scale, step, lo, hi, wrap, ma
 
 
 @njit(cache=True, parallel=True)
-def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, piece_start, piece_group, group_start,
+def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, lscale, lon, piece_start, piece_group, group_start,
                    n_nuis, with_resid, block, out_R, out_sum, out_origin, out_move):
     """One pass per piece: the R factor of the rows [1_x 1_y 1_z | omega x (p_r - o) (n_nuis) |
     d p_r / d E_k (nc) | p_r - o (with_resid)], three rows per sample (x, y, z), o the base
@@ -549,7 +602,9 @@ def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, piece_start,
     The derivatives are analytic: E_k changes the constants C_j of one joint j = col_joint[k]
     only, so d p / d E_k = rot(G_j) (dC_j/dE_k X_j) with the head G_j = T_1 .. T_(j-1) M_j and
     the tail X_j = C_(j+1) M_(j+1) .. t, computed once per sample; dconsts[k] (12,) is
-    dC_j/dE_k (`constant_derivatives`).
+    dC_j/dE_k (`constant_derivatives`). With length factors (lscale/lon, module docstring) the
+    translations of C_j and dC_j/dE_k are scaled by joint j's factor of the sample, the tool by
+    its own: E is the error table at the reference temperature.
 
     consts (1, J, 12) the base constants; out_R (NP, c3, c3), c3 = 3 + n_nuis + nc + with_resid;
     out_sum (NP, 1 + nc, 3): sums of p - o and of d p / d E_k; out_origin (NP, 3) o;
@@ -574,7 +629,7 @@ def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, piece_start,
         mv = out_move[p]
         mv[:] = 0.0
         g = piece_group[p]
-        _chain_block(trig_t, jtype, C0, tool, group_start[g], 1, px, py, pz)
+        _chain_block(trig_t, jtype, C0, tool, lscale, lon, group_start[g], 1, px, py, pz)
         ox = px[0]
         oy = py[0]
         oz = pz[0]
@@ -587,9 +642,10 @@ def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, piece_start,
             nb = min(B, s1 - b)
             # tails, joint J-1 down to 0: the base chain of `_chain_block`, keeping X_j
             for k in range(nb):
-                px[k] = tool[0]
-                py[k] = tool[1]
-                pz[k] = tool[2]
+                f = lscale[J, b + k] if lon[J] == 1 else 1.0
+                px[k] = tool[0] * f
+                py[k] = tool[1] * f
+                pz[k] = tool[2] * f
             for j in range(J - 1, -1, -1):
                 for k in range(nb):
                     X[j, 0, k] = px[k]
@@ -597,13 +653,15 @@ def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, piece_start,
                     X[j, 2, k] = pz[k]
                 cq = trig_t[j, 0]
                 sq = trig_t[j, 1]
+                on = lon[j] == 1
                 for k in range(nb):
                     x = px[k]
                     y = py[k]
                     z = pz[k]
-                    nx = C0[j, 0] * x + C0[j, 1] * y + C0[j, 2] * z + C0[j, 9]
-                    ny = C0[j, 3] * x + C0[j, 4] * y + C0[j, 5] * z + C0[j, 10]
-                    nz = C0[j, 6] * x + C0[j, 7] * y + C0[j, 8] * z + C0[j, 11]
+                    f = lscale[j, b + k] if on else 1.0
+                    nx = C0[j, 0] * x + C0[j, 1] * y + C0[j, 2] * z + C0[j, 9] * f
+                    ny = C0[j, 3] * x + C0[j, 4] * y + C0[j, 5] * z + C0[j, 10] * f
+                    nz = C0[j, 6] * x + C0[j, 7] * y + C0[j, 8] * z + C0[j, 11] * f
                     if jtype[j] == REVOLUTE:
                         c = cq[b + k]
                         s = sq[b + k]
@@ -624,6 +682,10 @@ def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, piece_start,
                         t0, t1, t2 = 0.0, 0.0, 0.0
                     else:
                         Cp = C0[j - 1]
+                        f = lscale[j - 1, b + k] if lon[j - 1] == 1 else 1.0
+                        u0 = Cp[9] * f
+                        u1 = Cp[10] * f
+                        u2 = Cp[11] * f
                         a0 = G[j - 1, 0, k]
                         a1 = G[j - 1, 1, k]
                         a2 = G[j - 1, 2, k]
@@ -642,9 +704,9 @@ def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, piece_start,
                         r6 = a6 * Cp[0] + a7 * Cp[3] + a8 * Cp[6]
                         r7 = a6 * Cp[1] + a7 * Cp[4] + a8 * Cp[7]
                         r8 = a6 * Cp[2] + a7 * Cp[5] + a8 * Cp[8]
-                        t0 = a0 * Cp[9] + a1 * Cp[10] + a2 * Cp[11] + G[j - 1, 9, k]
-                        t1 = a3 * Cp[9] + a4 * Cp[10] + a5 * Cp[11] + G[j - 1, 10, k]
-                        t2 = a6 * Cp[9] + a7 * Cp[10] + a8 * Cp[11] + G[j - 1, 11, k]
+                        t0 = a0 * u0 + a1 * u1 + a2 * u2 + G[j - 1, 9, k]
+                        t1 = a3 * u0 + a4 * u1 + a5 * u2 + G[j - 1, 10, k]
+                        t2 = a6 * u0 + a7 * u1 + a8 * u2 + G[j - 1, 11, k]
                     if jtype[j] == REVOLUTE:   # times Rz(q): columns 0, 1 turn
                         c = cq[b + k]
                         s = sq[b + k]
@@ -710,13 +772,15 @@ def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, piece_start,
                 s0x = 0.0
                 s0y = 0.0
                 s0z = 0.0
+                on = lon[j] == 1
                 for k in range(nb):
                     x = X[j, 0, k]
                     y = X[j, 1, k]
                     z = X[j, 2, k]
-                    ux = dC[0] * x + dC[1] * y + dC[2] * z + dC[9]
-                    uy = dC[3] * x + dC[4] * y + dC[5] * z + dC[10]
-                    uz = dC[6] * x + dC[7] * y + dC[8] * z + dC[11]
+                    f = lscale[j, b + k] if on else 1.0
+                    ux = dC[0] * x + dC[1] * y + dC[2] * z + dC[9] * f
+                    uy = dC[3] * x + dC[4] * y + dC[5] * z + dC[10] * f
+                    uz = dC[6] * x + dC[7] * y + dC[8] * z + dC[11] * f
                     dx = G[j, 0, k] * ux + G[j, 1, k] * uy + G[j, 2, k] * uz
                     dy = G[j, 3, k] * ux + G[j, 4, k] * uy + G[j, 5, k] * uz
                     dz = G[j, 6, k] * ux + G[j, 7, k] * uy + G[j, 8, k] * uz
@@ -762,7 +826,7 @@ def qr_reduce_groups(piece_R, piece_group, group_owner, n_lead, out):
 
 
 @njit(cache=True, parallel=True)
-def positions_pieces(trig_t, jtype, C, tool, piece_start, order, block, out, out_sum):
+def positions_pieces(trig_t, jtype, C, tool, lscale, lon, piece_start, order, block, out, out_sum):
     """Probe positions for one individual's constants C (J, 12), piece by piece in parallel:
     sorted sample n goes to row order[n] of out (N, 3) (the original order); out_sum (NP, 3)
     the sums of the piece's positions (each piece writes its own rows and slot)."""
@@ -777,7 +841,7 @@ def positions_pieces(trig_t, jtype, C, tool, piece_start, order, block, out, out
         sz = 0.0
         for b in range(piece_start[p], piece_start[p + 1], B):
             nb = min(B, piece_start[p + 1] - b)
-            _chain_block(trig_t, jtype, C, tool, b, nb, xs, ys, zs)
+            _chain_block(trig_t, jtype, C, tool, lscale, lon, b, nb, xs, ys, zs)
             for k in range(nb):
                 r = order[b + k]
                 out[r, 0] = xs[k]

@@ -16,6 +16,7 @@ from ccmma_cli.errors import ConfigError
 from ccmma_cli.result import CalibrationModel
 from ccmma_cli.session import Session
 from ccmma_cli.spec import Spec, decide, overall
+from ccmma_cli.thermal import Scales, log_policy
 from ccmma_cli.verify import check_arm
 
 
@@ -65,19 +66,24 @@ def _row(test, session, placement, holes, length_mm, count, value_um, mpe_um, u_
             "decision": decide(value_um, u_um, mpe_um)}
 
 
-def length_errors_mm(session: Session, positions: np.ndarray, placement: int, a: int, b: int) -> np.ndarray:
-    """E_k = |p_a,k - p_b,k| - L_ab for the k-th single probings of holes a and b (recording order)."""
+def length_errors_mm(session: Session, positions: np.ndarray, placement: int, a: int, b: int,
+                     board_factor: float = 1.0) -> np.ndarray:
+    """E_k = |p_a,k - p_b,k| - L_ab for the k-th single probings of holes a and b (recording order);
+    L_ab the certified length times the board's thermal factor."""
     sel = session.placement == placement
     ia = recording_order(session, np.flatnonzero(sel & (session.hole == a)))
     ib = recording_order(session, np.flatnonzero(sel & (session.hole == b)))
     m = min(ia.size, ib.size)
-    length = float(np.linalg.norm(session.board_positions_mm[b] - session.board_positions_mm[a]))
+    length = float(np.linalg.norm(session.board_positions_mm[b] - session.board_positions_mm[a])) * board_factor
     return np.linalg.norm(positions[ia[:m]] - positions[ib[:m]], axis=1) - length
 
 
 def board_rows(cal: CalibrationModel, session: Session, spec: Spec, pairs=None) -> list[dict]:
-    """E_UNI rows (per placement and pair) and L_DIA rows (per placement and hole)."""
-    pos = kinematics.positions(cal.arm, session.readings, cal.errors)
+    """E_UNI rows (per placement and pair) and L_DIA rows (per placement and hole), with the
+    session's temperatures applied as `verify` applies them (thermal.log_policy)."""
+    apply, _ = log_policy(cal.document, cal.arm, session.arm_temperature_C is not None)
+    scales = Scales.of(cal.arm, session) if apply else Scales.off()
+    pos = kinematics.positions(cal.arm, session.readings, cal.errors, scales)
     rows = []
     for p in np.unique(session.placement):
         visited = np.unique(session.hole[session.placement == p])
@@ -88,7 +94,7 @@ def board_rows(cal: CalibrationModel, session: Session, spec: Spec, pairs=None) 
                 raise ConfigError(f"hole {missing[0]} was not probed in placement {int(p)} of {session.source} "
                                   f"(probed: {' '.join(str(int(h)) for h in visited)})", field="--pairs",
                                   fix="choose pairs of probed holes, or leave --pairs out for the default pairs")
-            e = length_errors_mm(session, pos, int(p), a, b)
+            e = length_errors_mm(session, pos, int(p), a, b, (scales.board or {}).get(int(p), 1.0))
             length = float(np.linalg.norm(session.board_positions_mm[b] - session.board_positions_mm[a]))
             rows.append(_row("E_UNI", session, p, (a, b), length, e.size, 1000.0 * float(np.max(np.abs(e))),
                              spec.mpe_length_um(length), spec.u_length_um))

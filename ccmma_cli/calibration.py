@@ -18,6 +18,7 @@ from ccmma_cli.objective import Design, ErrorStats, Objective
 from ccmma_cli.polish import PolishResult, polish
 from ccmma_cli.session import Session, range_warnings
 from ccmma_cli.settings import OptimizerConfig
+from ccmma_cli.thermal import Corrections, Scales, corrections
 
 CHI3_MEDIAN = 1.5382  # median of the norm of a 3-D standard normal vector
 
@@ -54,6 +55,9 @@ class Calibration:
     checks: tuple[checks.Check, ...] = ()   # plausibility (checks.py), in a fixed order
     causes: tuple[str, ...] = ()            # the likely causes when a check failed
     covariance: np.ndarray | None = None    # (n_free, n_free) of the identified errors, `identified` order
+    thermal: bool = False                   # the temperatures' corrections were applied in the fit
+    thermal_ignored: bool = False           # --no-thermal: the session's temperatures were ignored
+    corrections: Corrections | None = None  # their size (thermal.corrections), when any temperature is known
 
     @property
     def plausible(self) -> bool:
@@ -68,7 +72,7 @@ class Calibration:
                 "length_max": ratio(self.before.length.max_mm, self.after.length.max_mm)}
 
 
-def session_warnings(arm: ArmModel, session: Session) -> list[str]:
+def session_warnings(arm: ArmModel, session: Session, thermal: bool = True) -> list[str]:
     """Operator mistakes that do not stop a calibration but weaken it."""
     out = []
     for p in np.unique(session.placement):
@@ -77,11 +81,14 @@ def session_warnings(arm: ArmModel, session: Session) -> list[str]:
             out.append(f"placement {int(p)} has only one hole ({int(np.sum(session.placement == p))} samples): "
                        "it adds repeatability but no length information")
     out += range_warnings(session, arm)
-    if session.board_temperature_C is not None or session.arm_temperature_C is not None or arm.thermal:
-        # read and checked, not yet applied in the fit: say so rather than let the numbers look referred to 20 °C
-        out.append("the session or the arm carries temperatures / expansion coefficients, which this version reads "
-                   "and checks but does not yet apply: the errors are identified at the session's temperatures, "
-                   "not referred to 20 °C")
+    has_temps = session.board_temperature_C is not None or session.arm_temperature_C is not None \
+        or session.board_factors is not None
+    if not thermal and has_temps:
+        out.append("--no-thermal: the session's temperatures are ignored, so the errors are those of the arm at the "
+                   "session's temperatures, not referred to 20 °C")
+    elif thermal and arm.thermal and session.arm_temperature_C is None:
+        out.append(f"the arm '{arm.name}' has expansion coefficients but the session records no arm temperature "
+                   "(/temperature/arm_C): the arm is taken at 20 °C")
     return out
 
 
@@ -102,13 +109,13 @@ def robust_outliers(errors_mm: np.ndarray, design: Design, k_sigma: float) -> np
     return flag
 
 
-def _excluded_errors(arm, session, x, design, after, excluded_idx):
+def _excluded_errors(arm, session, x, design, after, excluded_idx, scales):
     """(indices, |p_i - c|) of the excluded samples, c the centroid of the hole over all its
     samples (used and excluded), without a second Objective of the whole session."""
     ex = np.sort(excluded_idx)
     if ex.size == 0:
         return ex, np.zeros(0)
-    p_ex = positions(arm, session.readings[ex], x)
+    p_ex = positions(arm, session.readings[ex], x, scales.subset(ex))
     sums = after.centroids_mm * design.group_count[:, None]
     counts = design.group_count.astype(np.float64).copy()
     key = {(int(p), int(h)): g for g, (p, h) in enumerate(zip(design.group_placement, design.group_hole, strict=True))}
@@ -120,11 +127,13 @@ def _excluded_errors(arm, session, x, design, after, excluded_idx):
 
 def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: int = 0,
               do_polish: bool | None = None, callback: Callable | None = None, reject: bool | None = None,
-              force_arm: bool = False) -> Calibration:
+              force_arm: bool = False, thermal: bool = True) -> Calibration:
     """Identify the arm's errors from a session (MODEL.md §4-7): rank analysis at the nominal
     arm, GSAA over the identified set inside the config's bounds, LM polish; then outlier
     rejection rounds (refit without them), the rank analysis again at the solution
-    (re-polished without any parameter that no longer passes), uncertainties."""
+    (re-polished without any parameter that no longer passes), uncertainties.
+    With `thermal` the session's temperatures are applied (docs/METROLOGY.md §1): the errors are
+    those of the arm at 20 °C; without, the temperatures are ignored (for comparison)."""
     t0 = time.perf_counter()
     if session.n_joints != arm.n_joints:
         raise CalibrationError(f"the session has {session.n_joints} reading columns but the arm "
@@ -137,12 +146,13 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
                                    "the same")
     do_polish = config.polish.enabled if do_polish is None else do_polish
     reject = config.rejection.enabled if reject is None else reject
-    warnings = session_warnings(arm, session)
+    warnings = session_warnings(arm, session, thermal)
     N = session.n_samples
+    scales = Scales.of(arm, session) if thermal else Scales.off()
 
     def objective_for(keep):
         return Objective(arm, session.readings[keep], session.hole[keep], session.placement[keep],
-                         session.design_board)
+                         session.design_board, scales.subset(keep))
 
     used = np.ones(N, dtype=bool)
     objective = objective_for(used)
@@ -249,10 +259,13 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     before = objective.stats(zero)
     box = (-box_half[final.free_index], box_half[final.free_index])
     found = checks.plausibility(arm, x, final.free_index, *box, before, after, objective.design)
-    causes = checks.likely_causes(found, arm, x, final.free_index, *box, session.readings[used], session.pitch_mm)
+    has_temps = session.arm_temperature_C is not None or session.board_temperature_C is not None \
+        or session.board_factors is not None
+    causes = checks.likely_causes(found, arm, x, final.free_index, *box, session.readings[used], session.pitch_mm,
+                                  "applied" if scales.applied else "ignored" if has_temps and not thermal else "none")
     excluded = tuple({"index": int(i), "placement": int(session.placement[i]), "hole": int(session.hole[i]),
                       "error_mm": float(e)}
-                     for i, e in zip(*_excluded_errors(arm, session, x, objective.design, after, excluded_idx),
+                     for i, e in zip(*_excluded_errors(arm, session, x, objective.design, after, excluded_idx, scales),
                                      strict=True))
     return Calibration(arm=arm, errors=x.reshape(arm.n_joints, 5), identifiability=final,
                        identifiability_start=start, uncertainty=uncertainty, dof=int(dof), before=before,
@@ -262,4 +275,6 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
                        seed=int(seed), config=config, lower=-half, upper=half,
                        wall_s=time.perf_counter() - t0, design=objective.design, used=used.copy(),
                        rejection_enabled=bool(reject), excluded=excluded, warnings=tuple(warnings),
-                       notes=tuple(notes), checks=found, causes=tuple(causes), covariance=cov)
+                       notes=tuple(notes), checks=found, causes=tuple(causes), covariance=cov,
+                       thermal=scales.applied, thermal_ignored=not thermal,
+                       corrections=corrections(arm, session, x) if thermal else None)

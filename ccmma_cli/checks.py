@@ -155,8 +155,9 @@ def plausibility(arm: ArmModel, x: np.ndarray, free: np.ndarray, lower: np.ndarr
 
 
 def likely_causes(checks, arm: ArmModel, x: np.ndarray, free: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                  readings: np.ndarray, pitch_mm: float) -> list[str]:
-    """Sentences that name what most probably went wrong, for the checks that failed."""
+                  readings: np.ndarray, pitch_mm: float, temperatures: str = "none") -> list[str]:
+    """Sentences that name what most probably went wrong, for the checks that failed.
+    `temperatures`: 'none' (the session records none), 'ignored' (--no-thermal) or 'applied'."""
     failed = {c.name for c in checks if not c.passed}
     if not failed:
         return []
@@ -191,6 +192,14 @@ def likely_causes(checks, arm: ArmModel, x: np.ndarray, free: np.ndarray, lower:
                       f"outside the box [{lower[k]:+.6g}, {upper[k]:+.6g}] {unit} the search was told errors lie in; "
                       "if that is the arm (for example encoder zeros that were never set), calibrate with an "
                       "optimizer config whose bounds hold it (theta_rad: 3.1416 for unknown encoder zeros)")
+    if "length_fit" in failed and not failed & {"position_improved", "hole_scatter"} and temperatures != "applied":
+        # every hole's points agree but the distances cannot all be met: the scale changed during the session
+        causes.append("temperature: every hole's points agree but the board distances cannot all be met, as when "
+                      "the arm or the board warms during the session; "
+                      + ("calibrate without --no-thermal to apply the session's temperatures"
+                         if temperatures == "ignored" else
+                         "record the temperatures (/temperature/arm_C and /temperature/board_C, "
+                         "docs/METROLOGY.md, \"Temperature: referred to 20 °C\") or calibrate at a steady temperature"))
     if "hole_pairs" in failed:
         causes.append("too few holes: the length statistics rest on fewer than 3 independent hole distances, which "
                       "the fit can match exactly; probe at least 4 holes of the board")

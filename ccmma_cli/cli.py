@@ -30,6 +30,8 @@ out, err = render.out, render.err      # the consoles (markup off: see render.py
 _state = {"debug": False, "quiet": False}
 QUIET = Annotated[bool, typer.Option("--quiet", "-q", help="No progress and no informational messages "
                                      "(warnings and errors still go to stderr).")]
+NO_THERMAL = Annotated[bool, typer.Option("--no-thermal", help="Ignore the session's temperatures (no correction "
+                                          "to 20 °C; for comparison).")]
 UNCERTAINTY = Annotated[bool, typer.Option("--uncertainty", help="State the uncertainty (JCGM 101 Monte Carlo over "
                                            "the calibration's covariance and the reading noise).")]
 DRAWS = Annotated[int, typer.Option("--draws", help="Monte Carlo draws for --uncertainty.")]
@@ -346,6 +348,7 @@ def calibrate(
     no_reject: Annotated[bool, typer.Option("--no-reject", help="Keep every sample (no outlier rejection).")] = False,
     force_arm: Annotated[bool, typer.Option("--force-arm", help="Accept an --arm whose name differs from the "
                                             "session's arm attribute.")] = False,
+    no_thermal: NO_THERMAL = False,
     quiet: QUIET = False,
 ):
     """Identify the arm's parameter errors from a session (GSAA, then Levenberg-Marquardt)."""
@@ -374,7 +377,7 @@ def calibrate(
             # the bar counts against the generation limit; the stopping rule usually ends the search well before it
             task = progress.add_task("GSAA", total=cfg.gsaa.generations)
             cal = run(model, s, cfg, seed=seed, do_polish=not no_polish, reject=not no_reject, force_arm=force_arm,
-                      callback=_progress_callback(progress, task))
+                      callback=_progress_callback(progress, task), thermal=not no_thermal)
         for w in cal.warnings:
             err.print(f"warning: {w}")
         yaml_path, h5_path, doc = write_calibration(yaml_path, cal, s, force=force, inputs=inputs)
@@ -430,7 +433,7 @@ def verify(
                 err.print(f"warning: {warning}")
         reports = [v.verify_session(cal, s, uncertainty=uncertainty, draws=draws, seed=seed) for s in loaded]
         for r in reports:
-            for w in r.get("range_warnings", []):
+            for w in [*r["thermal"]["warnings"], *r.get("range_warnings", [])]:
                 err.print(f"warning: {r['session']}: {w}")
         failures = [f for r in reports for f in v.violations(r, limits)]
         if as_json:
@@ -594,10 +597,11 @@ def measure(
         cal = read_calibration(calibration, allow_implausible=allow_implausible)
         data = m.load_log(log, cal, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
                           decimal=decimal)
-        points = m.measure_points(cal, data.readings)
+        temps, warnings = m.log_temperatures(cal, data)
+        points = m.measure_points(cal, data.readings, temps)
         env = m.envelope(points) if envelope else None
         from ccmma_cli import uncertainty as unc
-        warnings = unc.range_warnings(cal, data.readings)
+        warnings += unc.range_warnings(cal, data.readings)
         extra, stated = data.extra, None
         if uncertainty:
             pu = unc.point_uncertainty(cal, data.readings, draws=draws, seed=seed)

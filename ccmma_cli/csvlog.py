@@ -10,6 +10,7 @@ refused with a message that names the file, the data row (1-based), the line and
 from __future__ import annotations
 
 import csv
+import dataclasses
 import difflib
 import io
 import math
@@ -281,6 +282,13 @@ def read_sphere_csv_log(path: str | os.PathLike, arm: ArmModel, diameter_mm: flo
                    units=log.units, created=datetime.now(UTC).isoformat(timespec="seconds"), time_s=log.time_s,
                    meta={"notes": f"imported from {Path(source).name}"}, source=source, artefact="sphere",
                    sphere_diameter_mm=float(diameter_mm), sphere_u95_mm=float(u95_mm), sphere_index=index)
+
+
+def arm_temperatures(log: CsvLog, arm: ArmModel) -> np.ndarray | None:
+    """The log's arm temperatures, (N,) or (N, J) °C, or None (what `measure` applies)."""
+    t = {k: v for k, v in (log.temperatures or {}).items() if k != "board_temperature_C"}
+    return _log_temperatures(dataclasses.replace(log, temperatures=t), arm, np.zeros(0, np.int64), None).get(
+        "arm_temperature_C")
 
 
 def _log_temperatures(log: CsvLog, arm: ArmModel, placement: np.ndarray, board_cte_per_K: float | None) -> dict:

@@ -56,21 +56,28 @@ def as_population(arm: ArmModel, errors) -> np.ndarray:
     return np.ascontiguousarray(e)
 
 
-def positions_population(arm: ArmModel, readings: np.ndarray, errors) -> np.ndarray:
-    """Probe positions (P, N, 3) in mm for a population of error tables."""
+def positions_population(arm: ArmModel, readings: np.ndarray, errors, scales=None) -> np.ndarray:
+    """Probe positions (P, N, 3) in mm for a population of error tables (at 20 °C); `scales`
+    (thermal.Scales of these samples, or None) expands the arm to the temperatures they were read at."""
     trig = reading_trig(arm, readings)
     pop = as_population(arm, errors)
     out = np.empty((pop.shape[0], trig.shape[0], 3))
     consts = np.empty((pop.shape[0], arm.n_joints, 12))
+    if scales is None:
+        lscale, lon = np.ones((arm.n_joints + 1, 1)), np.zeros(arm.n_joints + 1, dtype=np.int64)
+    else:
+        lscale, lon = scales.kernel_rows(arm.n_joints)
+        if lscale.shape[1] not in (1, trig.shape[0]):
+            raise CcmmaError(f"{lscale.shape[1]} temperature factors for {trig.shape[0]} samples", field="scales")
     _kernels.positions_population(trig, joint_types(arm), np.ascontiguousarray(arm.nominal.ravel()),
-                                  pop, np.ascontiguousarray(arm.tool_mm), consts, out)
+                                  pop, np.ascontiguousarray(arm.tool_mm), lscale, lon, consts, out)
     return out
 
 
-def positions(arm: ArmModel, readings: np.ndarray, errors=None) -> np.ndarray:
+def positions(arm: ArmModel, readings: np.ndarray, errors=None, scales=None) -> np.ndarray:
     """Probe positions (N, 3) in mm for one error table (None: the nominal arm)."""
     pop = as_population(arm, errors)
     if pop.shape[0] != 1:
         raise CcmmaError("positions() takes one error table; use positions_population()",
                          field="errors")
-    return positions_population(arm, readings, pop)[0]
+    return positions_population(arm, readings, pop, scales)[0]

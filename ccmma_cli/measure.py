@@ -15,6 +15,7 @@ from ccmma_cli.atomic import Kind
 from ccmma_cli.errors import CalibrationError, SessionError
 from ccmma_cli.kinematics import positions
 from ccmma_cli.result import CalibrationModel
+from ccmma_cli.thermal import Scales, link_scales, log_policy, tool_scales
 
 HDF5_SUFFIXES = (".h5", ".hdf5")
 AXES = ("x", "y", "z")
@@ -29,6 +30,7 @@ class MeasureLog:
     extra: dict                         # name -> (N,) array: hole, placement, time (those present)
     kind: str                           # 'session' or 'csv'
     source: str
+    arm_temperature_C: np.ndarray | None = None   # (N,) or (N, J) °C, when the log records it
 
     @property
     def n_samples(self) -> int:
@@ -59,24 +61,39 @@ def load_log(path: str | os.PathLike, cal: CalibrationModel, angle_unit: str = "
         extra = {"sphere": s.sphere_index} if s.artefact == "sphere" else {"hole": s.hole, "placement": s.placement}
         if s.time_s is not None:
             extra["time"] = s.time_s
-        return MeasureLog(arm_name=s.arm_name, readings=s.readings, extra=extra, kind="session", source=source)
+        return MeasureLog(arm_name=s.arm_name, readings=s.readings, extra=extra, kind="session", source=source,
+                          arm_temperature_C=s.arm_temperature_C)
     from ccmma_cli.csvlog import parse_csv_log
     log = parse_csv_log(path, cal.arm, angle_unit=angle_unit, delimiter=delimiter, decimal=decimal,
                         require_hole=False)
     extra = {name: values for name, values in (("hole", log.hole), ("placement", log.placement),
                                                ("time", log.time_s)) if values is not None}
-    return MeasureLog(arm_name=cal.arm.name, readings=log.readings, extra=extra, kind="csv", source=source)
+    from ccmma_cli.csvlog import arm_temperatures
+    return MeasureLog(arm_name=cal.arm.name, readings=log.readings, extra=extra, kind="csv", source=source,
+                      arm_temperature_C=arm_temperatures(log, cal.arm))
 
 
-def measure_points(cal: CalibrationModel, readings: np.ndarray) -> np.ndarray:
-    """(N, J) readings (mm / rad) -> (N, 3) calibrated probe coordinates, mm, in the base frame."""
+def measure_points(cal: CalibrationModel, readings: np.ndarray, arm_temperature_C: np.ndarray | None = None
+                   ) -> np.ndarray:
+    """(N, J) readings (mm / rad) -> (N, 3) calibrated probe coordinates, mm, in the base frame; with
+    the arm's temperatures (N,) or (N, J) °C, its lengths are expanded to them (docs/METROLOGY.md §1)."""
     q = np.asarray(readings, dtype=np.float64)
     if q.ndim != 2 or q.shape[1] != cal.arm.n_joints:
         raise CalibrationError(f"expected readings of shape (N, {cal.arm.n_joints}) for arm '{cal.arm.name}', "
                                f"found {q.shape}", path=cal.source, field="readings")
     if not np.all(np.isfinite(q)):
         raise SessionError("expected finite readings, found NaN/Inf", field="readings")
-    return positions(cal.arm, q, cal.errors)
+    scales = None
+    if arm_temperature_C is not None:
+        scales = Scales(link=link_scales(cal.arm, arm_temperature_C, q.shape[0]),
+                        tool=tool_scales(cal.arm, arm_temperature_C, q.shape[0]))
+    return positions(cal.arm, q, cal.errors, scales)
+
+
+def log_temperatures(cal: CalibrationModel, log: MeasureLog) -> tuple[np.ndarray | None, list[str]]:
+    """The log's arm temperatures if this calibration applies them (thermal.log_policy), and the warnings."""
+    apply, warnings = log_policy(cal.document, cal.arm, log.arm_temperature_C is not None, source=log.source)
+    return (log.arm_temperature_C if apply else None), warnings
 
 
 def _degenerate_reason(centred: np.ndarray, scale: float) -> tuple[int, str]:

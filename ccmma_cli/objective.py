@@ -17,6 +17,7 @@ from ccmma_cli.arm import ArmModel
 from ccmma_cli.errors import CalibrationError
 from ccmma_cli.kinematics import as_population, joint_types, positions_population, reading_trig_t
 from ccmma_cli.session import group_keys
+from ccmma_cli.thermal import Scales
 
 BLOCK = 128  # samples pushed through the chain together in the kernel (measured: 64-128 best)
 PIECE = 4096  # samples of one group per parallel work item of the Jacobian kernels (fixed partition)
@@ -187,9 +188,13 @@ class Objective:
     """F(E) = sum_r |p_r - c_gh|^2 + sum_ab w_ab (|c_a - c_b| - D_ab)^2 for error vectors E of
     length 5J (flat, `arm.parameter_names` order)."""
 
-    def __init__(self, arm: ArmModel, readings, hole, placement, board_positions_mm):
+    def __init__(self, arm: ArmModel, readings, hole, placement, board_positions_mm, scales: Scales | None = None):
+        """`scales`: the temperatures' length factors (thermal.Scales; None: nothing corrected).
+        The certified distances are scaled here, the arm's lengths per sample in the kernels, so
+        that the errors are those of the arm at 20 °C."""
         self.arm = arm
-        self.design = make_design(hole, placement, board_positions_mm)
+        self.scales = Scales.off() if scales is None else scales
+        self.design = make_design(hole, placement, self.scales.boards(placement, board_positions_mm))
         self._hole = np.asarray(hole)
         self._placement = np.asarray(placement)
         self._board = board_positions_mm
@@ -198,6 +203,7 @@ class Objective:
         self.n_samples = int(readings.shape[0])
         # joint-major (J, 2, N) in group order: one joint's values contiguous over samples
         self._trig_t = reading_trig_t(arm, readings, self.design.order)
+        self._lscale, self._lon = self.scales.kernel_rows(arm.n_joints, self.design.order)
         self._jtype = joint_types(arm)
         self._nominal = np.ascontiguousarray(arm.nominal.ravel())
         self._tool = np.ascontiguousarray(arm.tool_mm, dtype=np.float64)
@@ -223,8 +229,10 @@ class Objective:
         self._piece_place = self._group_place[piece_group]
 
     @classmethod
-    def from_session(cls, arm: ArmModel, session) -> Objective:
-        return cls(arm, session.readings, session.hole, session.placement, session.design_board)
+    def from_session(cls, arm: ArmModel, session, thermal: bool = True) -> Objective:
+        """The objective of a session; with `thermal`, its temperatures are applied."""
+        scales = Scales.of(arm, session) if thermal else None
+        return cls(arm, session.readings, session.hole, session.placement, session.design_board, scales)
 
     @property
     def n_residuals(self) -> int:
@@ -244,13 +252,13 @@ class Objective:
         consts, cents, block, out = self._buffers(pop.shape[0])
         d = self.design
         _kernels.objective_population(self._trig_t, self._jtype, self._nominal, pop, self._tool,
-                                      d.group_start, d.pair_a, d.pair_b, d.pair_dist_mm,
+                                      self._lscale, self._lon, d.group_start, d.pair_a, d.pair_b, d.pair_dist_mm,
                                       d.pair_weight, consts, cents, block, out)
         return out.copy()
 
     def positions(self, errors) -> np.ndarray:
         """(P, 5J) -> (P, N, 3) probe positions in the original sample order."""
-        return positions_population(self.arm, self.readings, errors)
+        return positions_population(self.arm, self.readings, errors, self.scales)
 
     def jacobian_summary(self, errors, columns, steps, nuisance: bool = True,
                          resid: bool = True) -> JacobianSummary:
@@ -284,8 +292,8 @@ class Objective:
         origin = np.empty((NP, 3))
         move = np.empty((NP, nc))
         _kernels.piece_jacobian(self._trig_t, self._jtype, consts, cols // 5, dconsts, self._tool,
-                                self._piece_start, self._piece_group, d.group_start, n_nuis, int(resid), block,
-                                piece_R, sums, origin, move)
+                                self._lscale, self._lon, self._piece_start, self._piece_group, d.group_start, n_nuis,
+                                int(resid), block, piece_R, sums, origin, move)
         R = np.empty((self._n_places, c, c))
         _kernels.qr_reduce_groups(piece_R, self._piece_group, self._group_place, 3, R)
         # centroid = o + (sum over the group's pieces, in order) / n; its derivatives likewise
@@ -317,8 +325,12 @@ class Objective:
             m = min(idx.size, max(3, int(np.ceil(frac * idx.size))))
             keep.append(idx[(np.arange(m) * idx.size) // m])
         keep = np.sort(np.concatenate(keep))
-        board = self._board
-        return Objective(self.arm, self.readings[keep], self._hole[keep], self._placement[keep], board)
+        return self.subset(keep)
+
+    def subset(self, keep) -> Objective:
+        """The objective of the samples `keep` (indices, original order), with their temperatures."""
+        return Objective(self.arm, self.readings[keep], self._hole[keep], self._placement[keep], self._board,
+                         self.scales.subset(keep))
 
     def residuals_from_positions(self, pos: np.ndarray) -> np.ndarray:
         """(P, N, 3) positions -> (P, 3N + K) residuals [e_r (x, y, z per sample, original
@@ -346,7 +358,8 @@ class Objective:
         pos = np.empty((self.n_samples, 3))
         sums = np.empty((self._piece_group.size, 3))
         order = np.ascontiguousarray(d.order, dtype=np.int64)
-        _kernels.positions_pieces(self._trig_t, self._jtype, consts[0], self._tool, self._piece_start, order,
+        _kernels.positions_pieces(self._trig_t, self._jtype, consts[0], self._tool, self._lscale, self._lon,
+                                  self._piece_start, order,
                                   np.empty(BLOCK), pos, sums)
         cents = np.add.reduceat(sums, self._group_first_piece, axis=0) / d.group_count[:, None]
         pos_err = np.empty(self.n_samples)

@@ -48,15 +48,20 @@ def mdh_closed_form(l, d, alpha, beta, theta):
     ])
 
 
-def positions(readings, revolute, nominal, errors, tool_mm):
-    """(N, J) readings, (J,) bool, (J, 5) nominal, (J, 5) errors, (3,) tool -> (N, 3) mm."""
+def positions(readings, revolute, nominal, errors, tool_mm, link_scale=None, tool_scale=None):
+    """(N, J) readings, (J,) bool, (J, 5) nominal, (J, 5) errors, (3,) tool -> (N, 3) mm.
+    link_scale (N, J): sample n's factor of joint j's lengths l and d (nominal plus error; a
+    prismatic reading is not scaled); tool_scale (N,): its factor of the tool offset."""
     readings = np.asarray(readings, dtype=float)
     actual = np.asarray(nominal, dtype=float) + np.asarray(errors, dtype=float)
-    tip = np.append(np.asarray(tool_mm, dtype=float), 1.0)
     out = np.empty((readings.shape[0], 3))
     for n, q in enumerate(readings):
         T = np.eye(4)
+        ft = 1.0 if tool_scale is None else tool_scale[n]
+        tip = np.append(np.asarray(tool_mm, dtype=float) * ft, 1.0)
         for j, (l, d, a, b, th) in enumerate(actual):
+            if link_scale is not None:
+                l, d = l * link_scale[n, j], d * link_scale[n, j]
             if revolute[j]:
                 th = th + q[j]
             else:
@@ -120,7 +125,7 @@ def objective_pairwise(pos, hole, placement, board_positions_mm):
 
 
 def jacobian_summary(readings, hole, placement, board_positions_mm, revolute, nominal, tool_mm,
-                     errors, columns, steps, nuisance=True, resid=True):
+                     errors, columns, steps, nuisance=True, resid=True, link_scale=None, tool_scale=None):
     """The twin of `Objective.jacobian_summary` (kernels piece_sums, piece_qr, qr_reduce), from
     the definitions: every residual vector r(E +- h_k e_k) in full, the central-difference
     Jacobian, and per placement the Gram matrix of the columns [omega x e_r | J_e | e_r].
@@ -135,7 +140,7 @@ def jacobian_summary(readings, hole, placement, board_positions_mm, revolute, no
     board = np.asarray(board_positions_mm, dtype=float)
 
     def parts(e):
-        pos = positions(readings, revolute, nominal, e.reshape(J, 5), tool_mm)
+        pos = positions(readings, revolute, nominal, e.reshape(J, 5), tool_mm, link_scale, tool_scale)
         cents = np.array([pos[labels == g].mean(axis=0) for g in range(G)])
         res = pos - cents[labels]
         rl = []

@@ -65,6 +65,23 @@ def stats_table(title: str, rep: dict) -> Table:
     return t
 
 
+def thermal(th: dict | None) -> None:
+    """One line on the temperatures: referred to 20 °C (and by how much), ignored, or none known."""
+    if not th or (not th.get("applied") and not th.get("ignored")):
+        return
+    if th.get("ignored"):
+        out.print("temperatures: ignored (--no-thermal); the errors are at the session's temperatures")
+        return
+    c = th.get("corrections") or {}
+    parts = [f"board {max(c.get('board_um', {}).values(), key=abs, default=0.0):+.1f} µm at its longest distance"]
+    if c.get("links_um"):
+        name, um = max(c["links_um"].items(), key=lambda kv: kv[1])
+        parts.append(f"links up to {um:.1f} µm ({name})")
+    if c.get("tool_um"):
+        parts.append(f"tool {c['tool_um']:.1f} µm")
+    out.print("temperatures: referred to 20 °C; corrections " + ", ".join(parts))
+
+
 def calibration(doc: dict, yaml_path: Path, h5_path: Path) -> None:
     st = doc["stats"]
     out.print(stats_table("errors, mm (docs/MODEL.md §6; the paper's Figures 7 and 8)", st))
@@ -93,6 +110,7 @@ def calibration(doc: dict, yaml_path: Path, h5_path: Path) -> None:
               f"after polish {pol}; seed {o['seed']}")
     for note in o["notes"]:
         out.print(f"note: {note}")
+    thermal(doc.get("thermal"))
     passed = sum(c["verdict"] == "pass" for c in doc["checks"])
     out.print(f"plausibility checks: {passed} of {len(doc['checks'])} passed")
     rej = doc["rejection"]

@@ -142,6 +142,9 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
             "excluded": list(cal.excluded),
         },
         "warnings": list(cal.warnings),
+        # issue 15: whether the fit referred the session to 20 °C, and the size of each correction
+        "thermal": {"applied": cal.thermal, "ignored": cal.thermal_ignored,
+                    "corrections": None if cal.corrections is None else cal.corrections.to_dict()},
         "plausible": cal.plausible,
         "checks": [c.to_dict() for c in cal.checks],
         "likely_causes": list(cal.causes),

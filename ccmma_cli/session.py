@@ -19,6 +19,7 @@ import numpy as np
 
 from ccmma_cli.atomic import Kind, atomic_output, hdf5_file
 from ccmma_cli.errors import SessionError
+from ccmma_cli.thermal import REFERENCE_C, board_scale
 
 # Plausibility limits: far beyond any calibration board, small enough that nothing overflows
 # (a board of 10**12 holes would be allocated; a pitch of 1e308 mm makes k * pitch infinite).
@@ -63,6 +64,7 @@ class Session:
     arm_temperature_C: np.ndarray | None = None    # (N,) or (N, J), /temperature/arm_C
     boards_mm: dict | None = None   # pooled sessions only: placement -> the board of its file
     files: tuple = ()               # pooled sessions only: per file {path, sha256, samples, placements}
+    board_factors: dict | None = None   # pooled sessions only: placement -> its board's thermal factor
     artefact: str = "board"         # 'board' or 'sphere' (sphere: hole/placement all 0, no board)
     sphere_diameter_mm: float | None = None   # certified diameter of the reference sphere
     sphere_u95_mm: float | None = None        # its certificate's expanded uncertainty (k = 2)
@@ -481,29 +483,38 @@ def pool_sessions(sessions: list[Session]) -> Session:
             raise SessionError(f"the sessions are of different arms: '{first.arm_name}' ({first.source}) and "
                                f"'{s.arm_name}'", path=s.source, field="/ attr arm",
                                fix="calibrate one arm at a time")
-    boards, files, offset = {}, [], 0
+    boards, factors, files, offset = {}, {}, [], 0
     readings, hole, placement, time_s, arm_t = [], [], [], [], []
+    with_temps = [s.arm_temperature_C is not None for s in sessions]
     for s in sessions:
         local = np.unique(s.placement)
         for p in local:
             boards[int(p) + offset] = s.board_positions_mm
+            factors[int(p) + offset] = board_scale(s.board_cte_per_K, s.board_temperature_C, int(p))
         files.append({"path": str(Path(s.source).resolve()), "sha256": s.sha256, "samples": s.n_samples,
-                      "placements": [int(p) + offset for p in local]})
+                      "placements": [int(p) + offset for p in local],
+                      "temperatures": s.arm_temperature_C is not None or s.board_temperature_C is not None})
         readings.append(s.readings)
         hole.append(s.hole)
         placement.append(s.placement + offset)
         time_s.append(s.time_s)
-        arm_t.append(s.arm_temperature_C)
+        if any(with_temps):
+            # a file without arm temperatures is at 20 °C, as it would be alone; per-joint
+            # temperatures in one file make every file's per joint
+            t = np.full(s.n_samples, REFERENCE_C) if s.arm_temperature_C is None else s.arm_temperature_C
+            per_joint = any(x.arm_temperature_C is not None and x.arm_temperature_C.ndim == 2 for x in sessions)
+            arm_t.append(np.repeat(t[:, None], s.n_joints, axis=1) if per_joint and t.ndim == 1 else t)
         offset += int(s.placement.max()) + 1
     n_holes = max(s.n_holes for s in sessions)
     widest = max(sessions, key=lambda s: s.n_holes)
     times = None if any(t is None for t in time_s) else np.concatenate(time_s)
-    temps = None if any(t is None for t in arm_t) or len({t.ndim for t in arm_t}) > 1 else np.concatenate(arm_t)
+    temps = np.concatenate(arm_t) if arm_t else None
     return dataclasses.replace(
         first, readings=np.ascontiguousarray(np.concatenate(readings)), hole=np.concatenate(hole),
         placement=np.concatenate(placement), n_holes=n_holes, board_positions_mm=widest.board_positions_mm,
         time_s=times, arm_temperature_C=temps, board_temperature_C=None, board_cte_per_K=None,
         source=" + ".join(s.source for s in sessions), sha256="", boards_mm=boards, files=tuple(files),
+        board_factors=None if all(v == 1.0 for v in factors.values()) else factors,
         has_truth=any(s.has_truth for s in sessions))
 
 

@@ -53,6 +53,92 @@ def board_scale(board_cte_per_K: float | None, board_temperature_C: np.ndarray |
     return float(1.0 + board_cte_per_K * (board_temperature_C[placement] - REFERENCE_C))
 
 
+def board_factors(session) -> dict:
+    """placement -> the factor of its certified distances: a pooled session carries its files'
+    factors (`Session.board_factors`), a single file computes them from its own board."""
+    if getattr(session, "board_factors", None) is not None:
+        return dict(session.board_factors)
+    return {int(p): board_scale(session.board_cte_per_K, session.board_temperature_C, int(p))
+            for p in np.unique(session.placement)}
+
+
+@dataclass(frozen=True, eq=False)
+class Scales:
+    """The length factors one session's temperatures imply for one arm, per sample (original
+    sample order) and per placement; `off()` when nothing is corrected."""
+
+    link: np.ndarray | None = None   # (N, J) factor of l_j and d_j
+    tool: np.ndarray | None = None   # (N,) factor of the tool offset
+    board: dict | None = None        # placement -> factor of its certified distances
+
+    @classmethod
+    def off(cls) -> Scales:
+        return cls()
+
+    @classmethod
+    def of(cls, arm: ArmModel, session) -> Scales:
+        board = board_factors(session)
+        return cls(link=link_scales(arm, session.arm_temperature_C, session.n_samples),
+                   tool=tool_scales(arm, session.arm_temperature_C, session.n_samples),
+                   board=None if all(v == 1.0 for v in board.values()) else board)
+
+    @property
+    def applied(self) -> bool:
+        return self.link is not None or self.tool is not None or self.board is not None
+
+    def subset(self, keep) -> Scales:
+        """The factors of the samples `keep` (placements keep theirs)."""
+        return Scales(link=None if self.link is None else np.ascontiguousarray(self.link[keep]),
+                      tool=None if self.tool is None else np.ascontiguousarray(self.tool[keep]), board=self.board)
+
+    def kernel_rows(self, n_joints: int, order=None) -> tuple[np.ndarray, np.ndarray]:
+        """What the kernels take: lscale (J + 1, N) in `order` (rows J: the tool) and lon (J + 1,)
+        int64; rows that are off are not stored (N = 1 when all are off)."""
+        lon = np.zeros(n_joints + 1, dtype=np.int64)
+        if self.link is None and self.tool is None:
+            return np.ones((n_joints + 1, 1)), lon
+        n = (self.link if self.link is not None else self.tool).shape[0]
+        idx = np.arange(n) if order is None else np.asarray(order, dtype=np.int64)
+        rows = np.ones((n_joints + 1, idx.size))
+        if self.link is not None:
+            rows[:n_joints] = self.link[idx].T
+            lon[:n_joints] = np.any(self.link != 1.0, axis=0)
+        if self.tool is not None:
+            rows[n_joints] = self.tool[idx]
+            lon[n_joints] = 1
+        return rows, lon
+
+    def boards(self, placements, board_positions_mm):
+        """The design's boards with each placement's distances scaled: a mapping placement -> board,
+        or `board_positions_mm` unchanged when no board is corrected."""
+        if self.board is None:
+            return board_positions_mm
+        out = {}
+        for p in np.unique(placements):
+            b = board_positions_mm[int(p)] if isinstance(board_positions_mm, dict) else board_positions_mm
+            out[int(p)] = np.asarray(b, dtype=np.float64) * self.board.get(int(p), 1.0)
+        return out
+
+
+def log_policy(calibration_doc: dict, arm: ArmModel, has_arm_temperature: bool, has_board_temperature: bool = False,
+               source: str = "the log") -> tuple[bool, list[str]]:
+    """Whether `measure`, `verify` and `report` apply a log's temperatures with this calibration,
+    and what to warn: they do, unless the calibration was fitted with --no-thermal (its errors are
+    then those of the arm at its session's temperatures, and mixing models would be worse); a log
+    without arm temperatures, for an arm that expands, is taken at 20 °C."""
+    th = calibration_doc.get("thermal") or {}
+    warnings = []
+    if th.get("ignored"):
+        if has_arm_temperature or has_board_temperature:
+            warnings.append(f"the calibration was fitted with --no-thermal, so the temperatures of {source} are "
+                            "ignored too")
+        return False, warnings
+    if arm.thermal and not has_arm_temperature:
+        warnings.append(f"{source} records no arm temperature but the arm '{arm.name}' has expansion coefficients: "
+                        "it is measured at 20 °C")
+    return True, warnings
+
+
 @dataclass(frozen=True)
 class Corrections:
     """What the temperatures change, for the result: µm at the longest board distance and per link."""
@@ -70,9 +156,11 @@ def corrections(arm: ArmModel, session, errors: np.ndarray | None = None) -> Cor
     """The size of each correction a session's temperatures imply for this arm (errors: (J, 5) or None)."""
     n = session.n_samples
     board = {}
-    span = float(np.max(np.linalg.norm(session.board_positions_mm - session.board_positions_mm[0], axis=1)))
-    for p in np.unique(session.placement):
-        board[int(p)] = (board_scale(session.board_cte_per_K, session.board_temperature_C, int(p)) - 1.0) * span * 1e3
+    for p, factor in board_factors(session).items():
+        b = session.design_board[p] if isinstance(session.design_board, dict) else session.design_board
+        b = np.asarray(b, dtype=np.float64)
+        span = float(np.max(np.linalg.norm(b[:, None, :] - b[None, :, :], axis=2)))   # the longest distance
+        board[p] = (factor - 1.0) * span * 1e3
     links = {}
     scales = link_scales(arm, session.arm_temperature_C, n)
     actual = np.asarray(arm.nominal) + (0.0 if errors is None else np.asarray(errors).reshape(arm.n_joints, 5))

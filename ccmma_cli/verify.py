@@ -18,6 +18,7 @@ from ccmma_cli.errors import CalibrationError, ConfigError
 from ccmma_cli.objective import ErrorStats, Objective
 from ccmma_cli.result import CalibrationModel
 from ccmma_cli.session import Session, read_session, require_board
+from ccmma_cli.thermal import log_policy
 
 
 @dataclass(frozen=True)
@@ -107,7 +108,9 @@ def verify_session(cal: CalibrationModel, session: Session, uncertainty: bool = 
     fraction of rows with |E| <= U95, and the poses outside the calibration's articulation range."""
     require_board(session, "verify")
     check_arm(cal, session)
-    objective = Objective.from_session(cal.arm, session)
+    apply, thermal_warnings = log_policy(cal.document, cal.arm, session.arm_temperature_C is not None,
+                                         session.board_temperature_C is not None, session.source)
+    objective = Objective.from_session(cal.arm, session, thermal=apply)
     before = objective.stats(None)
     after = objective.stats(cal.errors)
     spat = spat_table(after, objective)
@@ -125,7 +128,8 @@ def verify_session(cal: CalibrationModel, session: Session, uncertainty: bool = 
             "spat": spat, "spat_before": spat_table(before, objective),
             "max_spat": max(r["spat_2rms"] for r in spat),
             "length_by_distance": length_by_distance(after, objective),
-            "length_by_distance_before": length_by_distance(before, objective), **extra}
+            "length_by_distance_before": length_by_distance(before, objective),
+            "thermal": {"applied": objective.scales.applied, "warnings": thermal_warnings}, **extra}
 
 
 def violations(report: dict, limits: Thresholds) -> list[dict]:

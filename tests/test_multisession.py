@@ -53,6 +53,42 @@ def test_two_files_of_one_placement_each_equal_one_file_of_both(tmp_path):
     assert json.loads(r.stdout)["sessions"][0]["samples"] == 800
 
 
+def test_with_temperatures_two_files_equal_one_file_of_both(tmp_path):
+    """Each file's board temperature and arm temperatures go with its placements: the pooled
+    calibration of an expanding arm is the one of a single file holding both (to 1e-9)."""
+    s = read_session(TWO)
+    rng = np.random.default_rng(0)
+    warm = dataclasses.replace(s, board_cte_per_K=11.5e-6, board_temperature_C=np.array([20.6, 19.7]),
+                               arm_temperature_C=rng.uniform(19.5, 20.5, (s.n_samples, 4)))
+    write_session(tmp_path / "both.h5", warm)
+    parts = []
+    for p in (0, 1):
+        m = s.placement == p
+        path = tmp_path / f"warm{p}.h5"
+        write_session(path, dataclasses.replace(warm, readings=s.readings[m], hole=s.hole[m],
+                                                placement=np.zeros(int(m.sum()), np.int64), time_s=None,
+                                                board_temperature_C=warm.board_temperature_C[[p]],
+                                                arm_temperature_C=warm.arm_temperature_C[m]))
+        parts.append(path)
+    doc = yaml.safe_load((ROOT / "configs" / "ccmma-4dof.yaml").read_text())
+    for jd in doc["joints"]:
+        jd["cte_per_K"] = 23e-6
+    (tmp_path / "alu.yaml").write_text(yaml.safe_dump(doc))
+    assert run("calibrate", tmp_path / "both.h5", "--arm", tmp_path / "alu.yaml", "-o", tmp_path / "one",
+               "-q").exit_code == 0
+    r = run("calibrate", *parts, "--arm", tmp_path / "alu.yaml", "-o", tmp_path / "two", "-q", "--json")
+    assert r.exit_code == 0, r.output
+    np.testing.assert_allclose(errors_of(tmp_path / "two.yaml"), errors_of(tmp_path / "one.yaml"), rtol=1e-9,
+                               atol=1e-15)
+    one, two = (yaml.safe_load((tmp_path / f"{n}.yaml").read_text())["thermal"] for n in ("one", "two"))
+    board_um = one["corrections"]["board_um"]
+    assert one == two and one["applied"] and board_um["0"] > 0 > board_um["1"]
+    # and the corrections did matter: without them the errors differ
+    assert run("calibrate", *parts, "--arm", tmp_path / "alu.yaml", "-o", tmp_path / "nt", "-q",
+               "--no-thermal").exit_code in (0, 1)
+    assert np.max(np.abs(errors_of(tmp_path / "nt.yaml") - errors_of(tmp_path / "two.yaml"))) > 1e-4
+
+
 def test_each_file_keeps_its_own_board(tmp_path):
     """A second file on a board of another pitch: its distances are its own board's."""
     s = read_session(TWO)

@@ -107,3 +107,304 @@ def test_arm_config_refuses_a_coefficient_that_is_not_per_kelvin(tmp_path):
     doc["tool_cte_per_K"] = "warm"
     path.write_text(yaml.safe_dump(doc))
     assert_refused(run("calibrate", PAPER, "--arm", path, "-o", tmp_path / "c", "--force-arm"), "tool_cte_per_K")
+
+
+# ------------------------------------------------------------------ the model inside the kernels
+
+
+def warm_compact(seed: int = 4, per_joint: bool = True):
+    """The compact arm (tool offset) made of aluminium, two placements with boards at 26 and 24 °C,
+    random temperatures per sample (and per joint) between 15 and 35 °C."""
+    from ccmma_cli import simulate
+    from ccmma_cli.simulate import Placement, simulate_session
+    doc = yaml.safe_load((ROOT / "configs" / "compact-4dof.yaml").read_text())
+    for i, jd in enumerate(doc["joints"]):
+        jd["cte_per_K"] = [23e-6, 11.5e-6, 23e-6, 17e-6][i]
+    doc["tool_cte_per_K"] = 11.5e-6
+    arm = arm_from_dict(doc)
+    truth = simulate.error_table("random", arm, np.random.default_rng(seed))
+    places = [Placement(500.0, -400.0, 0.0, 90.0), Placement(550.0, -400.0, -100.0, 90.0, 20.0)]
+    s, _ = simulate_session(arm, truth, places, poses_per_hole=8, seed=seed + 1)
+    rng = np.random.default_rng(seed + 2)
+    shape = (s.n_samples, arm.n_joints) if per_joint else (s.n_samples,)
+    s = dataclasses.replace(s, arm_temperature_C=rng.uniform(15.0, 35.0, shape), board_cte_per_K=11.5e-6,
+                            board_temperature_C=np.array([26.0, 24.0]))
+    return arm, s, truth
+
+
+def plain_factors(arm, s):
+    """The factors of docs/METROLOGY.md §1, written out here: (N, J) links, (N,) tool."""
+    t = s.arm_temperature_C if s.arm_temperature_C.ndim == 2 else np.repeat(s.arm_temperature_C[:, None], 4, axis=1)
+    link = 1.0 + arm.cte_per_K[None, :] * (t - 20.0)
+    return link, 1.0 + arm.tool_cte_per_K * (t[:, -1] - 20.0)
+
+
+@pytest.mark.parametrize("per_joint", [True, False])
+def test_kernel_positions_equal_the_reference_with_temperatures(per_joint):
+    from ccmma_cli import kinematics, reference
+    arm, s, truth = warm_compact(per_joint=per_joint)
+    link, tool = plain_factors(arm, s)
+    got = kinematics.positions(arm, s.readings, truth, thermal.Scales.of(arm, s))
+    want = reference.positions(s.readings, arm.revolute, arm.nominal, truth, arm.tool_mm, link, tool)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    cold = kinematics.positions(arm, s.readings, truth)
+    assert np.max(np.linalg.norm(got - cold, axis=1)) > 0.05       # the temperatures do move the points
+
+
+def test_a_uniform_temperature_scales_the_arm_about_its_screw():
+    """Plain numpy, no twin: every length of the arm at factor f (tool included) moves each point
+    to f times its position after the vertical screw's reading, which is not scaled."""
+    from ccmma_cli import kinematics
+    arm = aluminium_arm()
+    arm = dataclasses.replace(arm, tool_mm=np.array([0.0, 0.0, 0.0]))
+    s = read_session(PAPER)
+    f = 1.0 + 23e-6 * 8.0
+    scales = thermal.Scales(link=np.full((s.n_samples, 4), f), tool=np.full(s.n_samples, f))
+    e = np.zeros((4, 5))
+    e[:, 0] = [0.05, -0.1, 0.07, 0.02]
+    e[:, 1] = [0.0, 0.3, -0.2, 0.1]
+    hot = kinematics.positions(arm, s.readings, e, scales)
+    cold = kinematics.positions(arm, s.readings, e)
+    screw = np.zeros_like(cold)
+    screw[:, 2] = s.readings[:, 0]
+    np.testing.assert_allclose(hot - screw, f * (cold - screw), rtol=0, atol=1e-10)
+
+
+def test_objective_with_temperatures_equals_the_reference():
+    """F, the centroids, the position errors and the board distances with every factor applied,
+    against the numpy twin and a plain computation of the warm board."""
+    from ccmma_cli import reference
+    from ccmma_cli.objective import Objective
+    arm, s, truth = warm_compact()
+    link, tool = plain_factors(arm, s)
+    obj = Objective.from_session(arm, s)
+    pos = reference.positions(s.readings, arm.revolute, arm.nominal, truth, arm.tool_mm, link, tool)
+    # the warm board of each placement, from the certified positions (one board, two temperatures)
+    factor = {0: 1 + 11.5e-6 * 6.0, 1: 1 + 11.5e-6 * 4.0}
+    D = {p: np.linalg.norm(s.board_positions_mm[:, None] - s.board_positions_mm[None], axis=2) * f
+         for p, f in factor.items()}
+    for a, b, dist in zip(obj.design.pair_a, obj.design.pair_b, obj.design.pair_dist_mm, strict=True):
+        p = obj.design.group_placement[a]
+        assert dist == pytest.approx(D[p][obj.design.group_hole[a], obj.design.group_hole[b]], rel=1e-14)
+    F_ref = 0.0
+    for p, f in factor.items():
+        m = s.placement == p
+        F_ref += reference.objective(pos[m], s.hole[m], s.placement[m], s.board_positions_mm * f)
+    assert obj.evaluate(truth.ravel()[None])[0] == pytest.approx(F_ref, rel=1e-9)
+    st = obj.stats(truth)
+    np.testing.assert_allclose(st.positions_mm, pos, rtol=0, atol=1e-9)
+    cents, err = reference.position_errors(pos, s.hole, s.placement)
+    np.testing.assert_allclose(st.centroids_mm, cents, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(st.position_errors_mm, err, rtol=0, atol=1e-9)
+    assert not np.isclose(Objective.from_session(arm, s, thermal=False).evaluate(truth.ravel()[None])[0], F_ref,
+                          rtol=1e-3)
+
+
+def test_jacobian_with_temperatures_equals_the_reference():
+    from ccmma_cli import identify, reference
+    from ccmma_cli.objective import Objective
+    arm, s, truth = warm_compact()
+    link, tool = plain_factors(arm, s)
+    obj = Objective.from_session(arm, s)
+    cols = np.array([0, 1, 2, 5, 6, 9, 12, 14, 15, 19])
+    h = identify.steps(obj)[cols]
+    e = truth.ravel() * 0.5
+    S = obj.jacobian_summary(e, cols, h)
+    grams = {}
+    for p, f in ((0, 1 + 11.5e-6 * 6.0), (1, 1 + 11.5e-6 * 4.0)):
+        m = s.placement == p
+        g, J_l, r_l, _, _ = reference.jacobian_summary(s.readings[m], s.hole[m], s.placement[m],
+                                                       s.board_positions_mm * f, arm.revolute, arm.nominal,
+                                                       arm.tool_mm, e, cols, h, link_scale=link[m],
+                                                       tool_scale=tool[m])
+        grams[p] = g[p]
+    for qi in range(2):
+        got, want = S.R[qi].T @ S.R[qi], grams[qi]
+        bound = 1e-7 * np.sqrt(np.outer(np.diag(want), np.diag(want))) + 1e-9 * np.max(np.diag(want))
+        assert np.all(np.abs(got - want) <= bound)
+    plain = Objective.from_session(arm, s, thermal=False).jacobian_summary(e, cols, h)
+    assert np.max(np.abs(plain.R[0].T @ plain.R[0] - grams[0])) > 1e-6 * np.max(np.diag(grams[0]))
+
+
+def test_without_temperatures_nothing_changes_by_a_bit():
+    """A session without temperatures runs the plain loops: F and positions as with no factors at all."""
+    from ccmma_cli import kinematics
+    from ccmma_cli.objective import Objective
+    arm, s, truth = warm_compact()
+    cold = dataclasses.replace(s, arm_temperature_C=None, board_temperature_C=None, board_cte_per_K=None)
+    pop = truth.ravel()[None] * np.linspace(0.5, 1.5, 7)[:, None]
+    a = Objective.from_session(arm, cold).evaluate(pop)
+    b = Objective.from_session(arm, s, thermal=False).evaluate(pop)
+    assert a.tobytes() == b.tobytes()
+    ones = thermal.Scales(link=np.ones((s.n_samples, 4)), tool=np.ones(s.n_samples))
+    assert kinematics.positions(arm, s.readings, truth, ones).tobytes() == \
+        kinematics.positions(arm, s.readings, truth).tobytes()
+
+
+# ------------------------------------------------------------------ must show: a shop floor at 26 °C
+
+
+@pytest.fixture(scope="module")
+def shop_floor(tmp_path_factory):
+    """Sessions of an aluminium arm (the bundled 4-axis arm, every joint 23e-6/K) made through the
+    CLI: one at 20 °C (the floor), one with board and arm at 26 °C (steel board), one whose arm
+    drifts from 20 to 28 °C while the board stays at 20 °C; each calibrated with and without the
+    correction and verified on a held-out session at 20 °C. Returns the held-out length max per
+    calibration and the calibration documents."""
+    d = tmp_path_factory.mktemp("shop")
+    doc = yaml.safe_load((ROOT / "configs" / "ccmma-4dof.yaml").read_text())
+    for jd in doc["joints"]:
+        jd["cte_per_K"] = 23e-6
+    (d / "alu.yaml").write_text(yaml.safe_dump(doc))
+    arm = ["--arm", d / "alu.yaml"]
+    sims = {"cold": ["--seed", "3"], "held": ["--seed", "11"],
+            "warm": ["--seed", "3", "--board-temperature-C", "26", "--board-cte", "11.5e-6",
+                     "--arm-temperature-C", "26"],
+            "drift": ["--seed", "4", "--board-temperature-C", "20", "--board-cte", "11.5e-6",
+                      "--arm-temperature-C", "20:28"]}
+    for name, args in sims.items():
+        r = run("simulate", "-o", d / f"{name}.h5", *arm, *args, "-q")
+        assert r.exit_code == 0, r.output
+    out = {"dir": d, "length_max": {}, "doc": {}, "exit": {}}
+    for name, extra in (("cold", []), ("warm", []), ("warm-nt", ["--no-thermal"]), ("drift", []),
+                        ("drift-nt", ["--no-thermal"])):
+        r = run("calibrate", d / f"{name.split('-')[0]}.h5", *arm, "-o", d / f"cal-{name}", "-q", *extra)
+        out["exit"][name] = r.exit_code
+        out["doc"][name] = yaml.safe_load((d / f"cal-{name}.yaml").read_text())
+        v = run("verify", d / f"cal-{name}.yaml", d / "held.h5", "--json", "-q", "--allow-implausible")
+        assert v.exit_code == 0, v.output
+        import json
+        out["length_max"][name] = json.loads(v.stdout)["sessions"][0]["after"]["length"]["max"]
+    return out
+
+
+@pytest.mark.parametrize("case", ["warm", "drift"])
+def test_a_warm_session_is_referred_to_20C(shop_floor, case):
+    floor = shop_floor["length_max"]["cold"]
+    corrected, ignored = shop_floor["length_max"][case], shop_floor["length_max"][f"{case}-nt"]
+    print(f"{case}: held-out length max {corrected * 1e3:.2f} µm corrected, {ignored * 1e3:.2f} µm with "
+          f"--no-thermal, floor {floor * 1e3:.2f} µm")
+    assert ignored >= 5.0 * floor
+    assert corrected <= 1.05 * floor
+    assert shop_floor["exit"][case] == 0
+    th = shop_floor["doc"][case]["thermal"]
+    assert th["applied"] is True and th["ignored"] is False
+    assert shop_floor["doc"][f"{case}-nt"]["thermal"]["ignored"] is True
+    if case == "warm":    # the recorded size of the corrections: 900 mm of steel and 600 mm of aluminium at +6 K
+        assert th["corrections"]["board_um"]["0"] == pytest.approx(900 * 6 * 11.5e-6 * 1e3, rel=1e-6)
+        assert th["corrections"]["links_um"]["l2"] == pytest.approx(600 * 6 * 23e-6 * 1e3, rel=1e-2)
+
+
+@pytest.mark.parametrize("case", ["warm", "drift"])
+def test_the_corrected_errors_are_the_20C_truth(shop_floor, case):
+    """Identified errors against the truth within their standard uncertainties. The truth is taken
+    on the identified set (what the data can see: the true arm's best table with the unidentified
+    parameters at 0, fitted on a noise-free session at 20 °C); without the correction the lengths
+    are off by many uncertainties."""
+    from ccmma_cli.arm import load_arm as load
+    from ccmma_cli.objective import Objective
+    from ccmma_cli.polish import polish
+    from ccmma_cli.session import read_truth
+    from ccmma_cli.settings import load_optimizer
+    from ccmma_cli.simulate import NoiseModel, Placement, simulate_session
+    d = shop_floor["dir"]
+    arm = load(d / "alu.yaml")
+    truth = read_truth(d / f"{case}.h5").errors
+    clean, _ = simulate_session(arm, truth, [Placement(700, -450, 0, 90)], poses_per_hole=50, seed=3,
+                                noise=NoiseModel(0.0, 0.0, 0.0))
+    names = arm.parameter_names
+
+    def z_scores(doc):
+        free = np.array([names.index(n) for n in doc["identified"]])
+        x0 = np.zeros(len(names))
+        x0[free] = truth.ravel()[free]
+        star = polish(Objective.from_session(arm, clean), x0, free, load_optimizer(None).polish).x
+        got = np.array([[row[f] for f in ("l", "d", "alpha", "beta", "theta")] for row in doc["errors"]]).ravel()
+        return {n: (got[names.index(n)] - star[names.index(n)]) / doc["uncertainty"][n] for n in doc["identified"]}
+
+    z, z_nt = z_scores(shop_floor["doc"][case]), z_scores(shop_floor["doc"][f"{case}-nt"])
+    print(case, {k: round(v, 2) for k, v in z.items()}, "--no-thermal:", {k: round(v, 1) for k, v in z_nt.items()})
+    assert max(abs(v) for v in z.values()) <= 3.0
+    assert max(abs(v) for v in z_nt.values()) >= 10.0
+
+
+def test_measure_and_verify_apply_the_logs_temperatures(shop_floor):
+    from ccmma_cli import kinematics
+    from ccmma_cli.result import read_calibration
+    d = shop_floor["dir"]
+    cal = read_calibration(d / "cal-warm.yaml")
+    warm = read_session(d / "warm.h5")
+    r = run("measure", d / "cal-warm.yaml", d / "warm.h5", "-o", d / "warm.points.csv")
+    assert r.exit_code == 0, r.output
+    got = np.loadtxt(d / "warm.points.csv", delimiter=",", skiprows=1, usecols=(1, 2, 3))
+    want = kinematics.positions(cal.arm, warm.readings, cal.errors, thermal.Scales.of(cal.arm, warm))
+    cold = kinematics.positions(cal.arm, warm.readings, cal.errors)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+    assert np.max(np.linalg.norm(want - cold, axis=1)) > 0.05
+    # a calibration fitted with --no-thermal measures the log as it is, and says so
+    r = run("measure", d / "cal-warm-nt.yaml", d / "warm.h5", "-o", d / "warm-nt.points.csv")
+    assert r.exit_code == 0 and "ignored too" in " ".join(r.output.split())
+    nt = read_calibration(d / "cal-warm-nt.yaml")
+    np.testing.assert_allclose(np.loadtxt(d / "warm-nt.points.csv", delimiter=",", skiprows=1, usecols=(1, 2, 3)),
+                               kinematics.positions(nt.arm, warm.readings, nt.errors), rtol=0, atol=1e-9)
+    # a log without arm temperatures, for an arm that expands: at 20 °C, with a warning
+    r = run("measure", d / "cal-warm.yaml", d / "held.h5", "-o", d / "held.points.csv")
+    assert r.exit_code == 0 and "measured at 20 °C" in " ".join(r.output.split())
+    # verify on the warm session itself: its temperatures applied, the fit's own statistics back
+    r = run("verify", d / "cal-warm.yaml", d / "warm.h5", "--json", "-q")
+    assert r.exit_code == 0, r.output
+    import json
+    rep = json.loads(r.stdout)["sessions"][0]
+    assert rep["thermal"]["applied"] is True
+    assert rep["after"]["length"]["max"] == pytest.approx(shop_floor["doc"]["warm"]["stats"]["after"]["length"]["max"],
+                                                          rel=1e-9)
+
+
+def test_measure_of_a_csv_log_with_temperature_columns(shop_floor):
+    from ccmma_cli import kinematics
+    from ccmma_cli.result import read_calibration
+    d = shop_floor["dir"]
+    warm = read_session(d / "warm.h5")
+    cal = read_calibration(d / "cal-warm.yaml")
+    want = kinematics.positions(cal.arm, warm.readings, cal.errors, thermal.Scales.of(cal.arm, warm))
+    cols = ["z1", "q2", "q3", "q4"]
+    for name, extra in (("one", {"temperature_C": warm.arm_temperature_C}),
+                        ("joints", {f"t_{c}": warm.arm_temperature_C for c in cols})):
+        table = np.column_stack([warm.readings, *extra.values()])
+        np.savetxt(d / f"log-{name}.csv", table, delimiter=",", header=",".join(cols + list(extra)), comments="",
+                   fmt="%.17g")
+        r = run("measure", d / "cal-warm.yaml", d / f"log-{name}.csv", "-o", d / f"log-{name}.points.csv")
+        assert r.exit_code == 0, r.output
+        np.testing.assert_allclose(np.loadtxt(d / f"log-{name}.points.csv", delimiter=",", skiprows=1,
+                                              usecols=(1, 2, 3)),
+                                   want, rtol=0, atol=1e-9)
+
+
+def test_a_drift_without_recorded_temperatures_is_called_implausible(shop_floor):
+    """The same drifting session with its temperatures removed: the fit cannot meet the board's
+    distances, and the likely cause names the temperature."""
+    d = shop_floor["dir"]
+    s = read_session(d / "drift.h5")
+    write_session(d / "drift-bare.h5", dataclasses.replace(s, arm_temperature_C=None, board_temperature_C=None,
+                                                           board_cte_per_K=None))
+    r = run("calibrate", d / "drift-bare.h5", "--arm", d / "alu.yaml", "-o", d / "cal-bare")
+    text = " ".join(r.output.split())
+    assert r.exit_code == 1 and "IMPLAUSIBLE" in text and "likely cause: temperature" in text, text
+    assert "record the temperatures" in text
+    r = run("calibrate", d / "drift.h5", "--arm", d / "alu.yaml", "-o", d / "cal-drift-nt2", "--no-thermal")
+    assert r.exit_code == 1 and "calibrate without --no-thermal" in " ".join(r.output.split())
+
+
+def test_pooling_a_file_without_temperatures_takes_it_at_20C():
+    from ccmma_cli.session import pool_sessions
+    s = read_session(PAPER)
+    warm = dataclasses.replace(s, arm_temperature_C=np.full((s.n_samples, 4), 25.0), board_cte_per_K=11.5e-6,
+                               board_temperature_C=np.array([24.0]), source="warm.h5")
+    cold = dataclasses.replace(s, source="cold.h5")
+    pooled = pool_sessions([cold, warm])
+    assert pooled.arm_temperature_C.shape == (2 * s.n_samples, 4)
+    t = pooled.arm_temperature_C
+    assert np.all(t[:s.n_samples] == 20.0) and np.all(t[s.n_samples:] == 25.0)
+    assert pooled.board_factors == {0: 1.0, 1: pytest.approx(1 + 11.5e-6 * 4.0, rel=1e-15)}
+    assert [f["temperatures"] for f in pooled.files] == [False, True]
+    assert pool_sessions([cold, cold]).arm_temperature_C is None and pool_sessions([cold, cold]).board_factors is None
