@@ -81,9 +81,7 @@ def session_warnings(arm: ArmModel, session: Session, thermal: bool = True) -> l
             out.append(f"placement {int(p)} has only one hole ({int(np.sum(session.placement == p))} samples): "
                        "it adds repeatability but no length information")
     out += range_warnings(session, arm)
-    has_temps = session.board_temperature_C is not None or session.arm_temperature_C is not None \
-        or session.board_factors is not None
-    if not thermal and has_temps:
+    if not thermal and session.has_temperatures:
         out.append("--no-thermal: the session's temperatures are ignored, so the errors are those of the arm at the "
                    "session's temperatures, not referred to 20 °C")
     elif thermal and arm.thermal and session.arm_temperature_C is None:
@@ -259,10 +257,9 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     before = objective.stats(zero)
     box = (-box_half[final.free_index], box_half[final.free_index])
     found = checks.plausibility(arm, x, final.free_index, *box, before, after, objective.design)
-    has_temps = session.arm_temperature_C is not None or session.board_temperature_C is not None \
-        or session.board_factors is not None
+    temps = "applied" if scales.applied else "ignored" if session.has_temperatures and not thermal else "none"
     causes = checks.likely_causes(found, arm, x, final.free_index, *box, session.readings[used], session.pitch_mm,
-                                  "applied" if scales.applied else "ignored" if has_temps and not thermal else "none")
+                                  temps)
     excluded = tuple({"index": int(i), "placement": int(session.placement[i]), "hole": int(session.hole[i]),
                       "error_mm": float(e)}
                      for i, e in zip(*_excluded_errors(arm, session, x, objective.design, after, excluded_idx, scales),

@@ -7,6 +7,7 @@ import numpy as np
 from ccmma_cli import _kernels
 from ccmma_cli.arm import ArmModel
 from ccmma_cli.errors import CcmmaError
+from ccmma_cli.thermal import Scales
 
 
 def joint_types(arm: ArmModel) -> np.ndarray:
@@ -63,12 +64,9 @@ def positions_population(arm: ArmModel, readings: np.ndarray, errors, scales=Non
     pop = as_population(arm, errors)
     out = np.empty((pop.shape[0], trig.shape[0], 3))
     consts = np.empty((pop.shape[0], arm.n_joints, 12))
-    if scales is None:
-        lscale, lon = np.ones((arm.n_joints + 1, 1)), np.zeros(arm.n_joints + 1, dtype=np.int64)
-    else:
-        lscale, lon = scales.kernel_rows(arm.n_joints)
-        if lscale.shape[1] not in (1, trig.shape[0]):
-            raise CcmmaError(f"{lscale.shape[1]} temperature factors for {trig.shape[0]} samples", field="scales")
+    lscale, lon = (Scales.off() if scales is None else scales).kernel_rows(arm.n_joints)
+    if lscale.shape[1] not in (1, trig.shape[0]):
+        raise CcmmaError(f"{lscale.shape[1]} temperature factors for {trig.shape[0]} samples", field="scales")
     _kernels.positions_population(trig, joint_types(arm), np.ascontiguousarray(arm.nominal.ravel()),
                                   pop, np.ascontiguousarray(arm.tool_mm), lscale, lon, consts, out)
     return out

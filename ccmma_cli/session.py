@@ -75,6 +75,12 @@ class Session:
         return int(self.readings.shape[0])
 
     @property
+    def has_temperatures(self) -> bool:
+        """True when the session records any temperature (the arm's, or a board's)."""
+        return self.arm_temperature_C is not None or self.board_temperature_C is not None \
+            or self.board_factors is not None
+
+    @property
     def design_board(self):
         """What the distance model takes: the board, or per placement the board of its file."""
         return self.boards_mm if self.boards_mm is not None else self.board_positions_mm
@@ -493,7 +499,7 @@ def pool_sessions(sessions: list[Session]) -> Session:
             factors[int(p) + offset] = board_scale(s.board_cte_per_K, s.board_temperature_C, int(p))
         files.append({"path": str(Path(s.source).resolve()), "sha256": s.sha256, "samples": s.n_samples,
                       "placements": [int(p) + offset for p in local],
-                      "temperatures": s.arm_temperature_C is not None or s.board_temperature_C is not None})
+                      "temperatures": s.has_temperatures})
         readings.append(s.readings)
         hole.append(s.hole)
         placement.append(s.placement + offset)

@@ -56,7 +56,7 @@ def board_scale(board_cte_per_K: float | None, board_temperature_C: np.ndarray |
 def board_factors(session) -> dict:
     """placement -> the factor of its certified distances: a pooled session carries its files'
     factors (`Session.board_factors`), a single file computes them from its own board."""
-    if getattr(session, "board_factors", None) is not None:
+    if session.board_factors is not None:
         return dict(session.board_factors)
     return {int(p): board_scale(session.board_cte_per_K, session.board_temperature_C, int(p))
             for p in np.unique(session.placement)}
