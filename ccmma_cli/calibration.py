@@ -87,6 +87,9 @@ def session_warnings(arm: ArmModel, session: Session, thermal: bool = True) -> l
     elif thermal and arm.thermal and session.arm_temperature_C is None:
         out.append(f"the arm '{arm.name}' has expansion coefficients but the session records no arm temperature "
                    "(/temperature/arm_C): the arm is taken at 20 °C")
+    elif thermal and not arm.thermal and session.arm_temperature_C is not None:
+        out.append(f"the session records arm temperatures but the arm config '{arm.name}' gives no expansion "
+                   "coefficients (cte_per_K per joint, tool_cte_per_K): the arm is taken as not expanding")
     return out
 
 

@@ -136,6 +136,9 @@ def log_policy(calibration_doc: dict, arm: ArmModel, has_arm_temperature: bool, 
     if arm.thermal and not has_arm_temperature:
         warnings.append(f"{source} records no arm temperature but the arm '{arm.name}' has expansion coefficients: "
                         "it is measured at 20 °C")
+    elif has_arm_temperature and not arm.thermal:
+        warnings.append(f"{source} records arm temperatures but the calibration's arm '{arm.name}' has no expansion "
+                        "coefficients: the arm is taken as not expanding")
     return True, warnings
 
 

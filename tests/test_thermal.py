@@ -408,3 +408,9 @@ def test_pooling_a_file_without_temperatures_takes_it_at_20C():
     assert pooled.board_factors == {0: 1.0, 1: pytest.approx(1 + 11.5e-6 * 4.0, rel=1e-15)}
     assert [f["temperatures"] for f in pooled.files] == [False, True]
     assert pool_sessions([cold, cold]).arm_temperature_C is None and pool_sessions([cold, cold]).board_factors is None
+
+
+def test_arm_temperatures_without_coefficients_are_not_ignored_silently(tmp_path):
+    path = warm_session(tmp_path)
+    r = run("calibrate", path, "-o", tmp_path / "c")
+    assert "gives no expansion coefficients" in " ".join(r.output.split())
