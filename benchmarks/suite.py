@@ -29,7 +29,9 @@ best objective <= 1.01 F*. Solvers:
               30 starts).
 
 Evaluations are individuals through the objective (an LM Jacobian counts 2 n_free); the evaluations
-and wall time "to the floor" are those at the first evaluation <= 1.01 F*.
+and wall time "to the floor" are those at the first evaluation <= 1.01 F*. The two pipelines of the
+wall-time target (gsaa+lm, de+lm) are each run 3 times per instance and keep their least wall time
+(the same result each time), so that a burst of other processes does not decide the comparison.
 """
 
 from __future__ import annotations
@@ -171,7 +173,7 @@ def _lm(inst: Instance, start_free: np.ndarray, cnt: Counter) -> float:
 def run_gsaa(inst: Instance, seed: int, with_lm: bool) -> dict:
     cnt = Counter(inst)
     solver = Gsaa(cnt, -inst.half, inst.half, inst.config.gsaa, np.random.default_rng(seed),
-                  x0=np.zeros(inst.free.size))
+                  x0=np.zeros(inst.free.size), polish_follows=with_lm)
     res = solver.solve(target=None if with_lm else inst.target)
     extra = {"generations": int(res.nit), "runs": len(res.runs) + (0 if solver.done else 1),
              "message": res.message, "gsaa_over_floor": res.fun / inst.F_star}
@@ -256,7 +258,30 @@ def run_instance(inst: Instance, budget: int, solvers=SOLVERS) -> dict:
            "de": lambda: run_de(inst, s, budget, False), "de+lm": lambda: run_de(inst, s, budget, True),
            "cma": lambda: run_cma(inst, s, budget), "lm": lambda: run_lm(inst),
            "multistart": lambda: run_multistart(inst, s)}
-    return {k: fns[k]() for k in solvers}
+    return {k: _min_wall(fns[k]) if k in WALL_PAIR else fns[k]() for k in solvers}
+
+
+WALL_PAIR = ("gsaa+lm", "de+lm")   # the wall-time target compares these two
+WALL_REPEATS = 3
+
+
+def _min_wall(fn) -> dict:
+    """Run a pipeline WALL_REPEATS times and keep the least wall time (to the end and to the
+    floor): the result should be the same bit for bit every time (recorded), and on a shared machine the
+    least time is the one least inflated by other processes. Both pipelines get the same treatment."""
+    runs = [fn() for _ in range(WALL_REPEATS)]
+    out = dict(runs[0])
+    # recorded, not raised: a difference here is a finding about the objective or the polish
+    out["repeats_identical"] = all((r["evaluations"], r["best_over_floor"]) == (out["evaluations"],
+                                                                             out["best_over_floor"]) for r in runs)
+    if not out["repeats_identical"]:
+        print(f"   suite: repeated runs differ: {[(r['evaluations'], r['best_over_floor']) for r in runs]}",
+              file=sys.stderr, flush=True)
+    out["wall_s"] = min(r["wall_s"] for r in runs)
+    if out["wall_s_to_floor"] is not None:
+        out["wall_s_to_floor"] = min(r["wall_s_to_floor"] for r in runs)
+    out["wall_s_repeats"] = [r["wall_s"] for r in runs]
+    return out
 
 
 def summarise(runs: list[dict]) -> dict:

@@ -165,7 +165,8 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
             pop = np.zeros((x.shape[0], n))
             pop[:, free] = x
             return o.evaluate(pop)
-        res = Gsaa(population_objective, -half, half, config.gsaa, rng, x0=np.zeros(free.size)).solve(callback)
+        res = Gsaa(population_objective, -half, half, config.gsaa, rng, x0=np.zeros(free.size),
+                   polish_follows=do_polish).solve(callback)
         if search is not obj:
             res = dataclasses.replace(res, fun=float(population_objective(res.x[None, :], obj)[0]))
         return res

@@ -34,6 +34,11 @@ evolution strategies that win on these problems (docs/DESIGN.md has the measurem
   search stops when a run ends within confirm_rtol of the best of all earlier runs (two
   independent runs agree: the objective's scale never enters), or after `restarts` restarts, or at
   the generation limit.
+- Handoff (only when a polish follows, `Gsaa(..., polish_follows=True)`, as in `ccmma calibrate`):
+  the search ends as soon as its step has shrunk below handoff_step of the box
+  (sigma * sqrt(max eig C)): the distribution has chosen its basin, and the rest of the descent
+  is the polish's job, which does it in a few Jacobians. Still derivative-free: the rule reads
+  only the search's own step; "GSAA alone" (no polish) never uses it.
 """
 
 from __future__ import annotations
@@ -66,6 +71,7 @@ class GsaaSettings:
     stop_spread: float = 1.0
     stop_rtol_median: float = 0.01
     confirm_rtol: float = 1.0e-3
+    handoff_step: float = 0.05         # polish to follow: the search ends once the step is below this
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,8 +203,9 @@ class Gsaa:
     """One generation per `next()`. `func` maps (P, n) physical parameters to (P,) objectives."""
 
     def __init__(self, func: Callable[[np.ndarray], np.ndarray], lower, upper,
-                 settings: GsaaSettings, rng: np.random.Generator, x0=None):
+                 settings: GsaaSettings, rng: np.random.Generator, x0=None, polish_follows: bool = False):
         self.func = func
+        self.handoff = bool(polish_follows) and settings.handoff_step > 0
         self.lower = np.asarray(lower, dtype=np.float64)
         self.upper = np.asarray(upper, dtype=np.float64)
         if self.lower.shape != self.upper.shape or np.any(self.upper <= self.lower):
@@ -214,6 +221,7 @@ class Gsaa:
         self.done: str | None = None
         self.history = {"best": [], "mean": [], "temperature": [], "nfev": [], "sigma": [], "population": []}
         self.F_scale = None
+        self._constants: dict[int, tuple] = {}
         x0u = None if x0 is None else np.clip(self._to_unit(np.asarray(x0, dtype=np.float64)), 0.0, 1.0)
         self._start_run(first_population(settings, self.n), x0u)
         self._record()
@@ -298,11 +306,14 @@ class Gsaa:
             return f"step below {s.stop_tolx:g} of the box"
         return None
 
+    def _close_run(self, reason: str) -> None:
+        self.runs.append({"population": self.population, "generations": self.run_gen,
+                          "evaluations": self.nfev - self.run_nfev0, "best": self.run_best_F, "reason": reason})
+
     def _end_run(self, reason: str) -> None:
         s = self.settings
         previous = min((r["best"] for r in self.runs), default=np.inf)
-        self.runs.append({"population": self.population, "generations": self.run_gen,
-                          "evaluations": self.nfev - self.run_nfev0, "best": self.run_best_F, "reason": reason})
+        self._close_run(reason)
         # agreement is relative; the 1e-12 of the first population's median objective only
         # matters for an objective whose minimum is exactly 0 (never a calibration: noise)
         tol = s.confirm_rtol * previous + 1e-12 * self.F_scale
@@ -340,8 +351,7 @@ class Gsaa:
         if changed.size:
             F_child[changed] = self._evaluate(child[changed])
         self.child_median = float(np.median(F_child[changed])) if changed.size else self.child_median
-        accept = metropolis(self.F, F_child, self.t, rng)
-        accept[np.setdiff1d(np.arange(P), changed)] = False
+        accept = metropolis(self.F, F_child, self.t, rng) & (do_cross | do_mut)
 
         self.u = np.where(accept[:, None], child, self.u)
         self.F = np.where(accept, F_child, self.F)
@@ -368,10 +378,19 @@ class Gsaa:
         self.run_hist.append(self.run_best_F)
         self.run_median_hist.append(self.child_median)
         self._record()
-        reason = self._run_over()
-        if reason is not None:
-            self._end_run(reason)
+        if self.handoff and self.sigma * float(self.D.max()) < s.handoff_step:
+            self._hand_off()
+        else:
+            reason = self._run_over()
+            if reason is not None:
+                self._end_run(reason)
         return self.best_x, self.best_F
+
+    def _hand_off(self) -> None:
+        s = self.settings
+        reason = f"step below {s.handoff_step:g} of the box: handed to the polish"
+        self._close_run(reason)
+        self.done = f"{len(self.runs)} run(s), the last one's {reason}"
 
     def _adapt(self, x: np.ndarray) -> None:
         """CMA-ES's update of (m, sigma, C) from children x (rows best first) drawn around m:
@@ -379,7 +398,10 @@ class Gsaa:
         active rank-mu covariance update. Steps are taken as the children stand (after the
         reflection into the box), so that m and C describe where the selected children are."""
         n = self.n
-        w, mu_eff, c_1, c_mu, c_c, c_s, d_s = adaptation_constants(x.shape[0], n)
+        lam = x.shape[0]
+        if lam not in self._constants:
+            self._constants[lam] = adaptation_constants(lam, n)
+        w, mu_eff, c_1, c_mu, c_c, c_s, d_s = self._constants[lam]
         y = (x - self.m[None, :]) / self.sigma
         pos = w > 0
         y_w = w[pos] @ y[pos]

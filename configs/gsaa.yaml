@@ -27,6 +27,7 @@ gsaa:                    # derivative-free genetic simulated annealing; docs/DES
   stop_rtol_median: 0.01  # ... or when the median child improved by less than this over 4 times as many,
   stop_tolx: 1.0e-12      # ... or when the step is below this fraction of the box
   confirm_rtol: 1.0e-3    # the search ends when a run ends within this fraction of the best earlier run
+  handoff_step: 0.05      # with a polish to follow, the search ends once its step is below this fraction of the box
 polish:
   enabled: true           # Levenberg-Marquardt from the GSAA result (--no-polish turns it off)
   max_nfev: 200

@@ -294,6 +294,40 @@ def test_restarts_double_the_population_and_keep_the_best():
     assert np.sum(np.diff(t) > 0) == len(res.runs) - 1 and np.max(t) == GsaaSettings().initial_temperature
 
 
+def test_handoff_ends_the_search_once_the_step_is_small_and_only_when_a_polish_follows():
+    """With polish_follows, the search stops at the first generation whose step is below
+    handoff_step of the box, on the same path as the search without it up to there; without a
+    polish (GSAA alone) the same seed runs on past that generation to its own stopping rule."""
+    settings_ = GsaaSettings()
+    alone = Gsaa(quadratic, LOWER, UPPER, settings_, np.random.default_rng(5)).solve()
+    handed = Gsaa(quadratic, LOWER, UPPER, settings_, np.random.default_rng(5), polish_follows=True).solve()
+    step = alone.history["sigma"]   # sigma alone; the stop reads sigma * sqrt(max eig C)
+    assert "handed to the polish" in handed.message and "handed to the polish" in handed.runs[-1]["reason"]
+    assert "handed to the polish" not in alone.message
+    assert 1 < handed.nit < alone.nit and handed.nfev < alone.nfev
+    k = handed.nit + 1               # history rows: the start, then one per generation
+    for key in ("best", "sigma", "nfev"):
+        np.testing.assert_array_equal(handed.history[key], alone.history[key][:k])
+    assert step[0] == settings_.initial_step
+    assert sum(r["evaluations"] for r in handed.runs) == handed.nfev
+    # a zero handoff_step turns it off: the same path and stop as GSAA alone
+    off = Gsaa(quadratic, LOWER, UPPER, dataclasses.replace(settings_, handoff_step=0.0),
+               np.random.default_rng(5), polish_follows=True).solve()
+    assert off.nit == alone.nit and off.message == alone.message
+    np.testing.assert_array_equal(off.x, alone.x)
+
+
+def test_handoff_step_is_the_largest_axis_of_the_search_distribution():
+    s = Gsaa(quadratic, LOWER, UPPER, dataclasses.replace(GsaaSettings(), handoff_step=0.05),
+             np.random.default_rng(2), polish_follows=True)
+    steps = []
+    while s.done is None:
+        next(s)
+        steps.append(s.sigma * float(s.D.max()))
+    assert steps[-1] < 0.05 <= min(steps[:-1])
+    assert s.done.endswith("handed to the polish")
+
+
 def test_stopping_is_scale_free():
     """Multiplying the objective by 1e-12 or 1e12 changes neither the path nor the stop: ranks,
     log-scale Metropolis and relative tolerances."""
