@@ -3,7 +3,6 @@ envelope they span (per-axis extent and the convex hull)."""
 
 from __future__ import annotations
 
-import csv
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -131,6 +130,7 @@ def envelope(points: np.ndarray) -> dict:
 
 POINTS_HEADER = "sample,x_mm,y_mm,z_mm"
 INDEX_COLUMNS = ("hole", "placement", "sphere")      # written as whole numbers
+CHUNK_ROWS = 65536                                    # rows formatted per kernel call
 
 
 def is_points_file(path: Path) -> bool:
@@ -150,23 +150,33 @@ def write_points(path: str | os.PathLike, points: np.ndarray, extra: dict | None
     """POINTS.csv, atomically: sample (0-based), x_mm, y_mm, z_mm and the extra columns
     (hole, placement, time, those given); floats repr-exact. Returns the header. `inputs` are
     never overwritten (atomic.guard)."""
+    from ccmma_cli._text_kernels import BLOCK_ROWS, CELL_MAX, format_rows
     from ccmma_cli.atomic import atomic_output
     p = np.asarray(points, dtype=np.float64)
     extra = {k: np.asarray(v) for k, v in (extra or {}).items()}
     names = ("sample", "x_mm", "y_mm", "z_mm", *extra)
     with atomic_output(path, POINTS_KIND, force, inputs) as tmp:
-        with open(tmp, "w", encoding="utf-8", newline="") as fh:
-            w = csv.writer(fh, lineterminator="\n")
-            w.writerow(names)
-            # column-wise: each column of a chunk becomes text by one repr() of its list (the
-            # same repr per float, str per int, that csv.writer would write; no cell needs
-            # quoting), rows are joined in C: the same bytes, 8x faster than a writerow per row
-            cols = [p[:, j] for j in range(p.shape[1])]
-            for k, v in extra.items():
-                cols.append(v.astype(np.int64) if k in INDEX_COLUMNS else v.astype(np.float64))
-            for a in range(0, p.shape[0], 65536):
-                b = min(p.shape[0], a + 65536)
-                text = [repr(list(range(a, b)))[1:-1].split(", ")]
-                text += [repr(c[a:b].tolist())[1:-1].split(", ") for c in cols]
-                fh.write("\n".join(map(",".join, zip(*text, strict=True))) + "\n")
+        with open(tmp, "wb") as fh:
+            fh.write((",".join(names) + "\n").encode("utf-8"))
+            # the cells as text by a parallel kernel (_text_kernels.format_rows: repr() of each float,
+            # str() of each whole number, the bytes csv.writer wrote), CHUNK rows at a time
+            is_int = np.array([1, 0, 0, 0, *(k in INDEX_COLUMNS for k in extra)], dtype=np.int64)
+            n = p.shape[0]
+            rows = min(n, CHUNK_ROWS)
+            values = np.empty((is_int.size, rows), dtype=np.float64)
+            blocks = (rows + BLOCK_ROWS - 1) // BLOCK_ROWS
+            out = np.empty((blocks, BLOCK_ROWS * is_int.size * CELL_MAX), dtype=np.uint8)
+            lengths = np.zeros(blocks, dtype=np.int64)
+            for a in range(0, n, CHUNK_ROWS):
+                b = min(n, a + CHUNK_ROWS)
+                v = values[:, :b - a]
+                v[0] = np.arange(a, b, dtype=np.float64)
+                v[1:4] = p[a:b].T
+                for c, col in enumerate(extra.values(), start=4):
+                    v[c] = col[a:b].astype(np.int64) if is_int[c] else col[a:b]
+                used = (b - a + BLOCK_ROWS - 1) // BLOCK_ROWS
+                v = np.ascontiguousarray(v)
+                format_rows(v, v.view(np.uint64), is_int, out[:used], lengths[:used])
+                for k in range(used):
+                    fh.write(out[k, :lengths[k]].data)
     return names

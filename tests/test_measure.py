@@ -163,3 +163,51 @@ def test_measure_refuses_an_existing_output_and_another_arms_log(cal, tmp_path):
                    "ccmma-4dof")
     assert_refused(run("measure", cal, tmp_path / "missing.h5", "-o", tmp_path / "c.csv"), "missing.h5")
     assert not (tmp_path / "c.csv").exists()
+
+
+def _formatted(values: np.ndarray, is_int) -> bytes:
+    from ccmma_cli import _text_kernels as tk
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    blocks = (v.shape[1] + tk.BLOCK_ROWS - 1) // tk.BLOCK_ROWS
+    out = np.empty((blocks, tk.BLOCK_ROWS * v.shape[0] * tk.CELL_MAX), dtype=np.uint8)
+    lengths = np.zeros(blocks, dtype=np.int64)
+    tk.format_rows(v, v.view(np.uint64), np.asarray(is_int, dtype=np.int64), out, lengths)
+    return b"".join(out[b, :lengths[b]].tobytes() for b in range(blocks))
+
+
+def test_the_points_text_kernel_writes_what_repr_writes():
+    """The kernel's twin is Python's repr(): random bit patterns of every exponent (subnormals
+    included), both signs, the special values, the edges of repr's fixed notation, integers."""
+    rng = np.random.default_rng(7)
+    n = 20_000
+    bits = rng.integers(0, 2 ** 63, n, dtype=np.uint64) | (rng.integers(0, 2, n, dtype=np.uint64) << np.uint64(63))
+    special = [0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, -5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
+               1e16, 1e15, 9999999999999998.0, 1e-4, 1e-5, 0.1, 0.3, 2.0 ** 53, 2.0 ** 53 + 2, 1e22, 1e23, 123.0,
+               1234567890123456.7, 0.00012345678901234567, -448.49555018440697]
+    floats = np.concatenate([special, bits.view(np.float64), rng.normal(0, 700, n),
+                             rng.normal(0, 1, n) * 10.0 ** rng.integers(-25, 25, n),
+                             np.round(rng.normal(0, 1000, n) * 1e3) / 1e3])
+    assert _formatted(floats[None, :], [0]) == "".join(repr(float(v)) + "\n" for v in floats).encode()
+    ints = rng.integers(-10 ** 15, 10 ** 15, 5000).astype(np.float64)
+    table = np.stack([ints, floats[:5000], np.abs(ints) % 7])
+    expected = "".join(f"{int(a)},{float(b)!r},{int(c)}\n" for a, b, c in zip(*table, strict=True))
+    assert _formatted(table, [1, 0, 1]) == expected.encode()
+
+
+def test_write_points_bytes_are_csv_writers(tmp_path):
+    """The points file is byte for byte what csv.writer with repr() floats writes, over several
+    kernel chunks (CHUNK_ROWS) and a short last block."""
+    from ccmma_cli.measure import CHUNK_ROWS, write_points
+    rng = np.random.default_rng(3)
+    n = CHUNK_ROWS + 4097
+    pts = rng.normal(0, 500, (n, 3))
+    extra = {"hole": rng.integers(0, 12, n), "placement": rng.integers(0, 3, n),
+             "time": np.cumsum(rng.uniform(0, 2, n))}
+    write_points(tmp_path / "p.csv", pts, extra)
+    with open(tmp_path / "ref.csv", "w", encoding="utf-8", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(["sample", "x_mm", "y_mm", "z_mm", *extra])
+        for i in range(n):
+            w.writerow([i, *(repr(float(v)) for v in pts[i]), int(extra["hole"][i]), int(extra["placement"][i]),
+                        repr(float(extra["time"][i]))])
+    assert (tmp_path / "p.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
