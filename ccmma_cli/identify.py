@@ -21,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from ccmma_cli.arm import FIELDS
 from ccmma_cli.objective import JacobianSummary, Objective
@@ -172,6 +171,8 @@ def analyse(objective: Objective, errors, tolerance: float, exclude=()) -> Ident
     J_raw, J, _ = rigid_projected(summ, scale)
     excluded = [names.index(x) for x in exclude]
     cand = np.array([k for k in range(len(names)) if k not in excluded], dtype=np.int64)
+    # imported here, not at the top: `report` and `verify` import this module but never get here
+    import scipy.linalg
     _, R, piv = scipy.linalg.qr(J[:, cand], mode="economic", pivoting=True)
     diag = np.abs(np.diag(R))
     ref = diag[0] if diag.size and diag[0] > 0 else 1.0

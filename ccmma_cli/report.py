@@ -54,6 +54,9 @@ BEFORE = "#d9730d"      # orange: the nominal arm
 AFTER = "#1f5fa8"       # blue: the calibrated arm
 
 
+LABEL_BLOCK = 65536     # samples per block of the label recovery
+
+
 class ReportError(CcmmaError):
     """A report cannot be made (matplotlib missing, an unusable calibration file)."""
 
@@ -92,28 +95,49 @@ def _strings(ds) -> tuple[str, ...]:
 def _labels_from_arrays(before: ErrorStats, after: ErrorStats, counts: np.ndarray) -> np.ndarray | None:
     """Each sample's group, found from the stored arrays alone: the group g for which
     |p_r - c_g| reproduces the stored position error, before and after calibration. None when
-    that is not unambiguous or does not reproduce the stored group sizes and centroids."""
+    that is not unambiguous or does not reproduce the stored group sizes and centroids.
+
+    The cost of group g for sample r is the sum over before and after of ||p_r - c_g| - e_r|;
+    a sample's group is the one of cost <= 1e-9 scale, and no other group may come within
+    1e-6 scale. A cost below 1e-6 scale needs |p_r - c_g| after calibration within 1e-6 scale of
+    e_r, so the candidate groups are found by the squared distance |p|^2 - 2 p.c + |c|^2 (one small
+    matrix product per block of samples, its rounding error below 64 eps big^2, big the largest
+    |p| + 1, allowed for) and the exact cost is computed for the candidates only: the same
+    decision as the exact cost of every group."""
     n, g_count = before.positions_mm.shape[0], before.centroids_mm.shape[0]
     if g_count == 0 or n == 0:
         return None
-    cost = np.zeros((n, g_count))
-    for st in (before, after):
-        for g in range(g_count):
-            cost[:, g] += np.abs(np.linalg.norm(st.positions_mm - st.centroids_mm[g], axis=1)
-                                 - st.position_errors_mm)
-    labels = np.argmin(cost, axis=1)
-    best = cost[np.arange(n), labels]
     scale = 1.0 + float(np.max(np.abs(before.positions_mm)))
-    if np.any(best > 1e-9 * scale):
-        return None
-    if g_count > 1:
-        cost[np.arange(n), labels] = np.inf
-        if np.any(np.min(cost, axis=1) < 1e-6 * scale):
-            return None     # two groups explain a sample equally well
+    tol, near = 1e-9 * scale, 1e-6 * scale
+    pos, cents = after.positions_mm, after.centroids_mm
+    big = 1.0 + np.sqrt(3.0) * float(max(np.max(np.abs(pos)), np.max(np.abs(cents))))
+    slack = 64.0 * np.finfo(np.float64).eps * big * big
+    minus_2c = -2.0 * cents.T
+    cc = np.einsum("gk,gk->g", cents, cents)
+    labels = np.empty(n, dtype=np.int64)
+    for a in range(0, n, LABEL_BLOCK):
+        b = min(n, a + LABEL_BLOCK)
+        p = pos[a:b]
+        d2 = p @ minus_2c
+        d2 += np.einsum("rk,rk->r", p, p)[:, None]
+        d2 += cc
+        reach = after.position_errors_mm[a:b] + near
+        rows, groups = np.nonzero(d2 < (reach * reach + slack)[:, None])
+        exact = np.zeros(rows.size)
+        for st in (before, after):
+            diff = st.positions_mm[a:b][rows] - st.centroids_mm[groups]
+            exact += np.abs(np.sqrt(np.einsum("rk,rk->r", diff, diff)) - st.position_errors_mm[a:b][rows])
+        close = exact < near
+        if not np.array_equal(np.bincount(rows[close], minlength=b - a), np.ones(b - a, dtype=np.int64)):
+            return None     # no group explains a sample, or two explain it equally well
+        if np.any(exact[close] > tol):
+            return None
+        labels[a + rows[close]] = groups[close]
     if not np.array_equal(np.bincount(labels, minlength=g_count), counts):
         return None
     for st in (before, after):
-        cents = np.stack([st.positions_mm[labels == g].mean(axis=0) for g in range(g_count)])
+        cents = np.stack([np.bincount(labels, weights=st.positions_mm[:, k], minlength=g_count)
+                          for k in range(3)], axis=1) / counts[:, None]
         if not np.allclose(cents, st.centroids_mm, rtol=0, atol=1e-9 * scale):
             return None
     return labels
@@ -360,6 +384,15 @@ def _group_colours(matplotlib, n: int):
     return [cmap(i) for i in range(n)]
 
 
+def _bin_counts(values: np.ndarray, bins: np.ndarray) -> np.ndarray:
+    """np.histogram(values, bins)[0] (bins [b_i, b_i+1), the last one closed) by one binary search
+    per value instead of numpy's sort of the values: the histogram drawn from its counts."""
+    idx = np.searchsorted(bins, values, side="right") - 1
+    idx[values == bins[-1]] = bins.size - 2
+    inside = (idx >= 0) & (idx < bins.size - 1)
+    return np.bincount(idx[inside], minlength=bins.size - 1).astype(np.float64)
+
+
 def fig_position_errors(figs: _Figures, fit: Fitted) -> None:
     b, a = fit.before.position_errors_mm, fit.after.position_errors_mm
     both = np.concatenate([b, a])
@@ -371,8 +404,8 @@ def fig_position_errors(figs: _Figures, fit: Fitted) -> None:
     ax = fig.add_subplot()
     for values, colour, name in ((b, BEFORE, "before (nominal arm)"), (a, AFTER, "after calibration")):
         s = Summary.of(values)
-        ax.hist(np.clip(values, lo, None), bins=bins, color=colour, alpha=0.55, edgecolor=colour, linewidth=0.6,
-                label=f"{name}: mean {s.mean_mm:.4f} mm, max {s.max_mm:.4f} mm")
+        ax.hist(bins[:-1], bins=bins, weights=_bin_counts(np.clip(values, lo, None), bins), color=colour, alpha=0.55,
+                edgecolor=colour, linewidth=0.6, label=f"{name}: mean {s.mean_mm:.4f} mm, max {s.max_mm:.4f} mm")
         ax.axvline(s.mean_mm, color=colour, linestyle="--", linewidth=1.2)
     ax.set_xscale("log")
     ax.xaxis.set_major_formatter(figs.matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}"))
@@ -762,6 +795,36 @@ def render_html(fit: Fitted, tables: dict, session_reports: list[dict], calibrat
 
 # ---------------------------------------------------------------------------------- make_report
 
+FORK_ABOVE = 100_000    # samples beyond which the deviation figure is drawn in a second process
+
+
+def _fork(draw) -> int | None:
+    """Run draw() in a forked child (POSIX; None elsewhere): the figure of every sample's
+    deviation is most of a large report's drawing, and the other four are drawn meanwhile. The
+    child writes only its own PNG and leaves by os._exit (no atexit, no buffered output)."""
+    if not hasattr(os, "fork"):
+        return None
+    pid = os.fork()
+    if pid == 0:                     # the child
+        code = 1
+        try:
+            draw()
+            code = 0
+        finally:
+            os._exit(code)
+    return pid
+
+
+def _reap(pid: int | None, kill: bool = False) -> bool:
+    """Wait for the child; True when it drew its figure."""
+    if pid is None:
+        return False
+    if kill:
+        with contextlib.suppress(OSError):
+            os.kill(pid, 9)
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status) == 0
+
 def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessions: list | None = None,
                 allow_implausible: bool = False, spec: str | os.PathLike | None = None) -> dict:
     """Write `out_dir/index.html` and the figures for a calibration NAME.h5.
@@ -814,11 +877,24 @@ def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessio
         import matplotlib
         with matplotlib.rc_context(RC):
             figs = _Figures(tmp)
-            fig_position_errors(figs, fit)
-            fig_hole_deviations(figs, fit)
-            fig_length_errors(figs, fit)
-            fig_convergence(figs, fit)
-            fig_identified(figs, fit)
+            big = fit.after.positions_mm.shape[0] > FORK_ABOVE
+            child = _fork(lambda: fig_hole_deviations(figs, fit)) if big else None
+            try:
+                fig_position_errors(figs, fit)
+                if child is None:
+                    fig_hole_deviations(figs, fit)
+                fig_length_errors(figs, fit)
+                fig_convergence(figs, fit)
+                fig_identified(figs, fit)
+            except BaseException:
+                _reap(child, kill=True)
+                raise
+            if child is not None:
+                if not _reap(child):
+                    fig_hole_deviations(figs, fit)     # the child failed: here, where an error is reported
+                order = list(FIGURES.values())
+                figs.written = sorted(set(figs.written) | {tmp / FIGURES["hole_deviations"]},
+                                      key=lambda p: order.index(p.name))
         (tmp / "index.html").write_text(render_html(fit, tables, reports, calibration_h5, acceptance),
                                         encoding="utf-8")
         saved = {"fitted": tables, "sessions": reports, **({"acceptance": plain(acceptance)} if acceptance else {})}

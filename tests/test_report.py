@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import builtins
+import dataclasses
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -364,3 +366,66 @@ def test_report_command(calibrated, tmp_path):
     assert Path(rep["index"]).is_file() and len(rep["figures"]) == 5
     r = runner.invoke(app, ["report", str(calibrated), "-o", str(out)])
     assert r.exit_code == 2 and "--force" in " ".join(r.output.split())
+
+
+# ------------------------------------------------------------------------------- at scale
+
+def _labels_brute(before, after, counts):
+    """The exact cost of every group for every sample (the label rule without the shortcut)."""
+    n, g_count = before.positions_mm.shape[0], before.centroids_mm.shape[0]
+    cost = np.zeros((n, g_count))
+    for st in (before, after):
+        for g in range(g_count):
+            cost[:, g] += np.abs(np.linalg.norm(st.positions_mm - st.centroids_mm[g], axis=1) - st.position_errors_mm)
+    labels = np.argmin(cost, axis=1)
+    scale = 1.0 + float(np.max(np.abs(before.positions_mm)))
+    if np.any(cost[np.arange(n), labels] > 1e-9 * scale):
+        return None
+    cost[np.arange(n), labels] = np.inf
+    if g_count > 1 and np.any(np.min(cost, axis=1) < 1e-6 * scale):
+        return None
+    if not np.array_equal(np.bincount(labels, minlength=g_count), counts):
+        return None
+    return labels
+
+
+def test_label_recovery_equals_the_exact_cost_of_every_group(calibrated, monkeypatch):
+    fit = report.load_fitted(calibrated)
+    b, a, counts = fit.before, fit.after, fit.design.group_count
+    monkeypatch.setattr(report, "LABEL_BLOCK", 37)          # many blocks, a short last one
+    want = _labels_brute(b, a, counts)
+    assert want is not None and np.array_equal(report._labels_from_arrays(b, a, counts), want)
+    # a sample moved onto the midpoint of two centroids (its errors made to match both): ambiguous
+    g0, g1 = int(want[0]), (int(want[0]) + 1) % counts.size
+    moved = []
+    for st in (b, a):
+        pos, err = st.positions_mm.copy(), st.position_errors_mm.copy()
+        pos[0] = 0.5 * (st.centroids_mm[g0] + st.centroids_mm[g1])
+        err[0] = np.linalg.norm(pos[0] - st.centroids_mm[g0])
+        moved.append(dataclasses.replace(st, positions_mm=pos, position_errors_mm=err))
+    assert _labels_brute(*moved, counts) is None
+    assert report._labels_from_arrays(*moved, counts) is None
+    # a stored error that no group reproduces
+    bad = dataclasses.replace(a, position_errors_mm=a.position_errors_mm + 1e-3)
+    assert report._labels_from_arrays(b, bad, counts) is None
+
+
+def test_the_deviation_figure_drawn_in_a_child_is_the_same_file(calibrated, tmp_path, monkeypatch):
+    one = report.make_report(calibrated, tmp_path / "one")
+    monkeypatch.setattr(report, "FORK_ABOVE", 0)
+    two = report.make_report(calibrated, tmp_path / "two")
+    assert [Path(p).name for p in two["figures"]] == [Path(p).name for p in one["figures"]]
+    for p in one["figures"]:
+        assert Path(p).read_bytes() == (tmp_path / "two" / Path(p).name).read_bytes(), p
+    # a child that fails: the parent draws the figure itself
+    real, parent = report.fig_hole_deviations, os.getpid()
+
+    def fails_in_child(figs, fit):
+        if os.getpid() != parent:
+            raise RuntimeError("child")
+        real(figs, fit)
+    monkeypatch.setattr(report, "fig_hole_deviations", fails_in_child)
+    three = report.make_report(calibrated, tmp_path / "three")
+    assert (tmp_path / "three" / "hole_deviations.png").read_bytes() == (tmp_path / "one" /
+                                                                          "hole_deviations.png").read_bytes()
+    assert len(three["figures"]) == len(one["figures"])
