@@ -202,6 +202,8 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
             cand = cand[np.argsort(st.position_errors_mm[cand])[::-1][:room]]
             excluded_idx = np.concatenate([excluded_idx, idx_used[cand]])
             used[idx_used[cand]] = False
+            del st, flag
+            objective = None        # the old objective's arrays go before the new one is built (peak RSS)
             objective = objective_for(used)
             if do_polish:
                 pol = merge(pol, polish(objective, x, free, config.polish))
@@ -249,7 +251,7 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     before = objective.stats(zero)
     box = (-box_half[final.free_index], box_half[final.free_index])
     found = checks.plausibility(arm, x, final.free_index, *box, before, after, objective.design)
-    causes = checks.likely_causes(found, arm, x, final.free_index, *box, session.readings[used], session.pitch_mm)
+    causes = checks.likely_causes(found, arm, x, final.free_index, *box, objective.readings, session.pitch_mm)
     excluded = tuple({"index": int(i), "placement": int(session.placement[i]), "hole": int(session.hole[i]),
                       "error_mm": float(e)}
                      for i, e in zip(*_excluded_errors(arm, session, x, objective.design, after, excluded_idx),
