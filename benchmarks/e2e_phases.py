@@ -57,7 +57,7 @@ def main() -> int:
     import scipy.optimize  # noqa: F401
     t.append(time.perf_counter())
     import ccmma_cli.cli as cli
-    from ccmma_cli import _kernels, calibration, result, settings
+    from ccmma_cli import _kernels, calibration, render, result, settings
     from ccmma_cli import session as session_mod
     t.append(time.perf_counter())
     acc: dict = {}
@@ -67,7 +67,7 @@ def main() -> int:
         setattr(_kernels, k, _timer(acc, f"first_call_{k}", getattr(_kernels, k), first_only=True))
     calibration.calibrate = _timer(acc, "calibrate_total", calibration.calibrate)
     result.write_calibration = _timer(acc, "write_outputs", result.write_calibration)
-    cli._render_calibration = _timer(acc, "render", cli._render_calibration)
+    render.calibration = _timer(acc, "render", render.calibration)
     session_mod.read_session = _timer(acc, "read_inputs", session_mod.read_session)
     session_mod.session_sha256 = _timer(acc, "read_inputs", session_mod.session_sha256)
     settings.load_optimizer = _timer(acc, "read_inputs", settings.load_optimizer)

@@ -4,7 +4,9 @@
 
 Prints one JSON object of seconds: reading the session, building objectives (sorting, sin/cos;
 the outlier rounds rebuild them), the rank analyses, the GSAA, the polish, the uncertainty, the
-statistics, and the rest of calibrate(); plus the peak RSS (KiB) and numba's thread count."""
+statistics, and the rest of calibrate(); the process CPU time of each (key `cpu`: on two threads
+a phase whose CPU time is about its wall time ran on one core, the serial part of Amdahl's law);
+plus the peak RSS (KiB) and numba's thread count."""
 
 from __future__ import annotations
 
@@ -26,14 +28,16 @@ def main() -> None:
     from ccmma_cli.settings import load_optimizer
 
     acc: dict = {}
+    cpu: dict = {}
 
     def timed(label, fn):
         def wrapped(*args, **kwargs):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 return fn(*args, **kwargs)
             finally:
                 acc[label] = acc.get(label, 0.0) + time.perf_counter() - t0
+                cpu[label] = cpu.get(label, 0.0) + time.process_time() - c0
         return wrapped
 
     identify.analyse = timed("rank_analysis", identify.analyse)
@@ -42,18 +46,18 @@ def main() -> None:
     gsaa.Gsaa.solve = timed("gsaa", gsaa.Gsaa.solve)
     objective.Objective.__init__ = timed("objective_build", objective.Objective.__init__)
     objective.Objective.stats = timed("stats", objective.Objective.stats)
-    t0 = time.perf_counter()
-    session = read_session(sys.argv[1])
-    acc["read_session"] = time.perf_counter() - t0
+    session = timed("read_session", read_session)(sys.argv[1])
     arm = load_arm(session.arm_name)
     config = load_optimizer(None)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     calibration.calibrate(arm, session, config, seed=0)
     total = time.perf_counter() - t0
+    cpu["calibrate_total"] = time.process_time() - c0
     inner = sum(v for k, v in acc.items() if k != "read_session")
     # objective builds inside the GSAA (its subset) are counted in both; report them as they are
     acc["calibrate_total"] = total
     acc["calibrate_other"] = total - inner
+    acc["cpu"] = cpu
     acc["peak_rss_kib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     acc["numba_threads"] = numba.get_num_threads()
     print(json.dumps(acc))

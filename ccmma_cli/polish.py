@@ -25,6 +25,8 @@ from ccmma_cli.identify import steps
 from ccmma_cli.objective import Objective
 from ccmma_cli.settings import PolishSettings
 
+FINAL_STEPS = 2     # Gauss-Newton steps after MINPACK stops, each kept only if it shortens the next one
+
 
 @dataclass(frozen=True, eq=False)
 class PolishResult:
@@ -82,6 +84,29 @@ def polish(objective: Objective, start, free_index, settings: PolishSettings) ->
     res = least_squares(fun, start[free], jac=jac, method="lm", ftol=settings.ftol, xtol=settings.ftol,
                         gtol=settings.ftol, max_nfev=settings.max_nfev, x_scale="jac")
     x = full(res.x)
+    nfev = int(res.nfev)
+    # MINPACK's ftol test stops once a step would lower F by less than ftol * F; at 1e-12 that
+    # leaves x up to ~1e-5 sigma from the minimum, and where it stops depends on the rounding of
+    # every earlier step. Gauss-Newton steps on the same analytic factor finish the descent. A
+    # step is kept when it shortens z (|z| = |R dx|, the Gauss-Newton step in the metric of J^T J,
+    # zero at the minimum): F itself cannot tell points this close apart (its change, ~1e-20 F,
+    # is below its rounding). docs/DESIGN.md, "Scale".
+    k = free.size
+    R = factor(x[free])
+    for _ in range(FINAL_STEPS):
+        try:
+            step = np.linalg.solve(R[:k, :k], -R[:k, k])
+        except np.linalg.LinAlgError:
+            break
+        if not np.all(np.isfinite(step)):
+            break
+        trial = x.copy()
+        trial[free] += step
+        R_trial = factor(trial[free])
+        nfev += 1
+        if not np.linalg.norm(R_trial[:k, k]) < np.linalg.norm(R[:k, k]):
+            break
+        x, R = trial, R_trial
     F = float(objective.evaluate(x[None, :])[0])
-    return PolishResult(x=x, fun=F, nfev=int(res.nfev), njev=int(res.njev or 0),
+    return PolishResult(x=x, fun=F, nfev=nfev, njev=int(res.njev or 0),
                         message=str(res.message), wall_s=time.perf_counter() - t0)

@@ -200,3 +200,31 @@ def test_stats_kernels_match_reference(compact):
     np.testing.assert_allclose(st.positions_mm, pos, rtol=0, atol=1e-9)
     np.testing.assert_allclose(st.centroids_mm, cents, rtol=0, atol=1e-9)
     np.testing.assert_allclose(st.position_errors_mm, err, rtol=1e-9, atol=1e-12)
+
+
+def _gauss_newton_step_in_sigmas(obj, x, free):
+    R = polish.compressed_problem(obj, x, free)
+    k = free.size
+    step = np.linalg.solve(R[:k, :k], -R[:k, k])
+    sigma = identify.uncertainty(obj, x, free)[0]
+    return np.max(np.abs(step) / sigma)
+
+
+@pytest.mark.parametrize("final_steps", [polish.FINAL_STEPS, 0])
+def test_the_polish_ends_at_the_minimum_not_where_ftol_fired(final_steps, monkeypatch):
+    """MINPACK's ftol = 1e-12 may stop up to ~1e-5 sigma short of the minimum (from the nominal arm
+    on this session 2e-10 sigma); the Gauss-Newton steps after it leave a step at the rounding
+    level, 2e-11 sigma (docs/DESIGN.md, "Scale")."""
+    from ccmma_cli.session import read_session
+    from ccmma_cli.settings import PolishSettings
+    s = read_session(ROOT / "sample_sessions" / "paper-two-placements.h5")
+    arm = load_arm(s.arm_name)
+    obj = Objective.from_session(arm, s)
+    free = identify.analyse(obj, np.zeros(obj.n_params), 0.01).free_index
+    monkeypatch.setattr(polish, "FINAL_STEPS", final_steps)
+    res = polish.polish(obj, np.zeros(obj.n_params), free, PolishSettings())
+    left = _gauss_newton_step_in_sigmas(obj, res.x, free)
+    if final_steps:
+        assert left < 1e-10
+    else:
+        assert left > 1e-10     # what the steps are for: MINPACK alone stops further out here

@@ -1,0 +1,95 @@
+"""Identified errors at 500 samples against the code before issue 14 (commit 2e263a6, the
+first parent of the issue-14 merge), and both against the minimum itself.
+
+    .venv/bin/python -m benchmarks.scale_agreement [SEEDS] [SESSION.h5 ...]
+
+The old code is taken from git (`git archive 2e263a6 ccmma_cli configs` into a temporary folder,
+put first on PYTHONPATH); each calibration runs in its own subprocess. The minimum is the
+current polish from the current result with every tolerance at 1e-15, then three Gauss-Newton
+steps on the analytic factor. One JSON line per session and seed: the largest relative
+difference old-new over the identified errors, and the distances old-min, new-min in units of
+each parameter's standard uncertainty and relative."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+OLD = "2e263a6"
+SESSIONS = ("paper-table2", "compact-two-placements", "paper-outliers", "paper-two-placements")
+_ONE = """
+import json, sys
+import numpy as np
+import ccmma_cli
+from ccmma_cli import calibration
+from ccmma_cli.arm import load_arm
+from ccmma_cli.session import read_session
+from ccmma_cli.settings import load_optimizer
+s = read_session(sys.argv[1])
+cal = calibration.calibrate(load_arm(s.arm_name), s, load_optimizer(None), seed=int(sys.argv[2]))
+print(json.dumps({"where": ccmma_cli.__file__, "x": cal.errors.ravel().tolist(),
+                  "identified": list(cal.identifiability.identified), "sigma": cal.uncertainty,
+                  "excluded": np.flatnonzero(~cal.used).tolist()}))
+"""
+
+
+def _calibrate(session: Path, seed: int, pythonpath: str | None) -> dict:
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    if pythonpath:
+        env["PYTHONPATH"] = pythonpath
+    out = subprocess.run([sys.executable, "-c", _ONE, str(session), str(seed)], env=env, cwd=tempfile.gettempdir(),
+                         capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    import numpy as np
+
+    from ccmma_cli import polish
+    from ccmma_cli.arm import load_arm
+    from ccmma_cli.objective import Objective
+    from ccmma_cli.session import read_session
+    from ccmma_cli.settings import PolishSettings
+    seeds = [int(v) for v in (sys.argv[1] if len(sys.argv) > 1 else "0,1").split(",")]
+    paths = [Path(p).resolve() for p in sys.argv[2:]] or [ROOT / "sample_sessions" / f"{n}.h5" for n in SESSIONS]
+    with tempfile.TemporaryDirectory() as old:
+        archive = subprocess.run(["git", "archive", OLD, "ccmma_cli", "configs"], cwd=ROOT, capture_output=True,
+                                 check=True).stdout
+        subprocess.run(["tar", "-x", "-C", old], input=archive, check=True)
+        for path in paths:
+            for seed in seeds:
+                o, n = _calibrate(path, seed, old), _calibrate(path, seed, None)
+                assert o["where"].startswith(old) and not n["where"].startswith(old)
+                s = read_session(path)
+                arm = load_arm(s.arm_name)
+                keep = np.ones(s.n_samples, bool)
+                keep[n["excluded"]] = False
+                obj = Objective(arm, s.readings[keep], s.hole[keep], s.placement[keep], s.design_board)
+                free = np.array([arm.parameter_names.index(k) for k in n["identified"]])
+                xo, xn = np.array(o["x"]), np.array(n["x"])
+                x_min = polish.polish(obj, xn, free, PolishSettings(ftol=1e-15, max_nfev=500)).x
+                for _ in range(3):
+                    R = polish.compressed_problem(obj, x_min, free)
+                    x_min = x_min.copy()
+                    x_min[free] += np.linalg.solve(R[:free.size, :free.size], -R[:free.size, free.size])
+                sig = np.array([n["sigma"][k] for k in n["identified"]])
+
+                def rel(a, b, free=free):
+                    return float(np.max(np.abs(a[free] - b[free]) / np.abs(b[free])))
+
+                def sigmas(a, b, free=free, sig=sig):
+                    return float(np.max(np.abs(a[free] - b[free]) / sig))
+                print(json.dumps({"session": path.name, "seed": seed,
+                                  "same_sets": o["identified"] == n["identified"] and o["excluded"] == n["excluded"],
+                                  "rel_old_new": rel(xo, xn), "sigma_old_new": sigmas(xo, xn),
+                                  "rel_old_min": rel(xo, x_min), "sigma_old_min": sigmas(xo, x_min),
+                                  "rel_new_min": rel(xn, x_min), "sigma_new_min": sigmas(xn, x_min)}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
