@@ -79,6 +79,12 @@ def _pow5_factor(v):
     return n
 
 
+@njit(cache=True, inline="always")
+def _drop_digit(vr, vp, vm):
+    """The three bounds without their last decimal digit, and vr's dropped digit."""
+    return vr // U10, vp // U10, vm // U10, vr % U10
+
+
 @njit(cache=True)
 def shortest(bits):
     """Ryu's d2d: (digits, exponent) of the shortest decimal digits * 10^exponent that reads back
@@ -136,18 +142,12 @@ def shortest(bits):
         while vp // U10 > vm // U10:
             vm_tz = vm_tz and vm % U10 == U0
             vr_tz = vr_tz and last == U0
-            last = vr % U10
-            vr //= U10
-            vp //= U10
-            vm //= U10
+            vr, vp, vm, last = _drop_digit(vr, vp, vm)
             removed += 1
         if vm_tz:
             while vm % U10 == U0:
                 vr_tz = vr_tz and last == U0
-                last = vr % U10
-                vr //= U10
-                vp //= U10
-                vm //= U10
+                vr, vp, vm, last = _drop_digit(vr, vp, vm)
                 removed += 1
         if vr_tz and last == U5 and vr % U2 == U0:
             last = U4
