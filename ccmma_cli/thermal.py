@@ -53,6 +53,17 @@ def board_scale(board_cte_per_K: float | None, board_temperature_C: np.ndarray |
     return float(1.0 + board_cte_per_K * (board_temperature_C[placement] - REFERENCE_C))
 
 
+def longest_distance_mm(points) -> float:
+    """The longest distance between two of the points: exact up to 2,048 points; beyond, from the
+    point farthest from the first to the one farthest from it (exact for a straight board), so
+    that a board of 100,000 holes needs no (n x n) array."""
+    b = np.asarray(points, dtype=np.float64)
+    if b.shape[0] <= 2048:
+        return float(np.max(np.linalg.norm(b[:, None, :] - b[None, :, :], axis=2)))
+    far = b[int(np.argmax(np.linalg.norm(b - b[0], axis=1)))]
+    return float(np.max(np.linalg.norm(b - far, axis=1)))
+
+
 def board_factors(session) -> dict:
     """placement -> the factor of its certified distances: a pooled session carries its files'
     factors (`Session.board_factors`), a single file computes them from its own board."""
@@ -161,9 +172,7 @@ def corrections(arm: ArmModel, session, errors: np.ndarray | None = None) -> Cor
     board = {}
     for p, factor in board_factors(session).items():
         b = session.design_board[p] if isinstance(session.design_board, dict) else session.design_board
-        b = np.asarray(b, dtype=np.float64)
-        span = float(np.max(np.linalg.norm(b[:, None, :] - b[None, :, :], axis=2)))   # the longest distance
-        board[p] = (factor - 1.0) * span * 1e3
+        board[p] = (factor - 1.0) * longest_distance_mm(b) * 1e3
     links = {}
     scales = link_scales(arm, session.arm_temperature_C, n)
     actual = np.asarray(arm.nominal) + (0.0 if errors is None else np.asarray(errors).reshape(arm.n_joints, 5))

@@ -436,3 +436,10 @@ def test_acceptance_lengths_apply_the_sessions_temperatures(shop_floor):
     print("E_UNI (0, 9) µm: warm", warm[(0, 9)], "held-out", held[(0, 9)], "without temperatures", bare[(0, 9)])
     assert warm[(0, 9)] <= 1.2 * held[(0, 9)]
     assert bare[(0, 9)] >= warm[(0, 9)] + 40.0
+
+
+def test_longest_board_distance():
+    line = np.column_stack([np.arange(5000) * 0.5, np.zeros(5000), np.zeros(5000)])
+    assert thermal.longest_distance_mm(line) == 2499.5
+    square = np.array([[0.0, 0, 0], [100, 0, 0], [0, 100, 0], [100, 100, 0]])
+    assert thermal.longest_distance_mm(square) == pytest.approx(100 * np.sqrt(2), rel=1e-15)
