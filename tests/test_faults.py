@@ -358,11 +358,12 @@ def test_ctrl_c_during_gsaa(tmp_path, extra_delay_s):
     """SIGINT while the GSAA runs (its progress line is on stderr): exit 130, one line saying so,
     no traceback, no output and no temporary file. The stopping rule is switched off so that
     the GSAA runs all its generations, with a larger population (the default GSAA is over in ~0.1 s;
-    this one takes seconds, so that the 0.3 s extra delay still lands inside it)."""
+    this one takes seconds, so that the 0.3 s extra delay still lands inside it). The handoff to the
+    polish is switched off too: it would end the search after a few generations."""
     config = tmp_path / "long.yaml"
     config.write_text("format: ccmma-optimizer\nformat_version: 1\n"
                       f"gsaa: {{population: 240, generations: {LONG_GENERATIONS}, "
-                      f"stop_generations: {LONG_GENERATIONS}}}\n")
+                      f"stop_generations: {LONG_GENERATIONS}, handoff_step: 0}}\n")
     work = tmp_path / "work"
     work.mkdir()
     t0 = time.monotonic()
