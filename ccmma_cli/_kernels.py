@@ -33,6 +33,14 @@ REVOLUTE = 1
 # of fastmath: 'nnan'/'ninf' would let LLVM assume away the NaN a bad input must propagate, and
 # 'afn' would approximate sin/cos. Each individual is still computed by one thread with one
 # instruction sequence, so the result does not depend on the thread count.
+# With these flags the vector loops and their scalar fall-backs round differently, so the choice
+# between them must not depend on where numpy put the arrays: the kernel's parallel body takes no
+# views (it indexes block[i, 0, k], trig_t[j, 0, b + k], consts[i, j, c]), so numba's alias
+# analysis finds none and marks the arguments noalias, and LLVM has no runtime overlap check to
+# make between different arrays (there were 120; a scratch array allocated within ~1.6 kB after
+# `trig_t` failed them and F changed by up to 5e-13 relative between identical runs:
+# docs/DESIGN.md, "Threads"; tests/test_determinism.py). The checks left compare rows of one
+# array, whose distances are fixed by its shape.
 OBJECTIVE_FASTMATH = {"contract", "reassoc"}
 
 
@@ -62,6 +70,37 @@ def _joint_constants(nominal, errors, out):
         out[j, 9] = l * ct
         out[j, 10] = l * st
         out[j, 11] = d
+
+
+@njit(cache=True)
+def _joint_constants_at(nominal, errors, i, out):
+    """nominal (J*5,), row i of errors (P, J*5) -> out[i] (J, 12): row-major R (9) then t (3)
+    of each C_j: `_joint_constants` indexed instead of sliced, for `objective_population`, whose
+    parallel body takes no views (module comment above OBJECTIVE_FASTMATH). Its own function,
+    not shared with the strict kernels: sharing it changed their positions in the last bit."""
+    J = out.shape[1]
+    for j in range(J):
+        l = nominal[5 * j] + errors[i, 5 * j]
+        d = nominal[5 * j + 1] + errors[i, 5 * j + 1]
+        a = nominal[5 * j + 2] + errors[i, 5 * j + 2]
+        b = nominal[5 * j + 3] + errors[i, 5 * j + 3]
+        th = nominal[5 * j + 4] + errors[i, 5 * j + 4]
+        ct, st = np.cos(th), np.sin(th)
+        ca, sa = np.cos(a), np.sin(a)
+        cb, sb = np.cos(b), np.sin(b)
+        # R = Rz(th) Rx(a) Ry(b): the paper's Eq. 1 rotation block.
+        out[i, j, 0] = ct * cb - st * sa * sb
+        out[i, j, 1] = -st * ca
+        out[i, j, 2] = ct * sb + st * sa * cb
+        out[i, j, 3] = st * cb + ct * sa * sb
+        out[i, j, 4] = ct * ca
+        out[i, j, 5] = st * sb - ct * sa * cb
+        out[i, j, 6] = -ca * sb
+        out[i, j, 7] = sa
+        out[i, j, 8] = ca * cb
+        out[i, j, 9] = l * ct
+        out[i, j, 10] = l * st
+        out[i, j, 11] = d
 
 
 @njit(cache=True)
@@ -137,11 +176,7 @@ def objective_population(trig_t, jtype, nominal, errors, tool, lscale, lon, grou
     J = jtype.shape[0]
     B = block.shape[2]
     for i in prange(P):
-        C = consts[i]
-        _joint_constants(nominal, errors[i], C)
-        xs = block[i, 0]
-        ys = block[i, 1]
-        zs = block[i, 2]
+        _joint_constants_at(nominal, errors, i, consts)
         F = 0.0
         for g in range(G):
             s0 = group_start[g]
@@ -156,87 +191,82 @@ def objective_population(trig_t, jtype, nominal, errors, tool, lscale, lon, grou
             for b in range(s0, s1, B):
                 nb = min(B, s1 - b)
                 for k in range(nb):
-                    xs[k] = tool[0]
-                    ys[k] = tool[1]
-                    zs[k] = tool[2]
+                    block[i, 0, k] = tool[0]
+                    block[i, 1, k] = tool[1]
+                    block[i, 2, k] = tool[2]
                 if lon[J] == 1:
-                    ft = lscale[J]
                     for k in range(nb):
-                        xs[k] *= ft[b + k]
-                        ys[k] *= ft[b + k]
-                        zs[k] *= ft[b + k]
+                        block[i, 0, k] *= lscale[J, b + k]
+                        block[i, 1, k] *= lscale[J, b + k]
+                        block[i, 2, k] *= lscale[J, b + k]
                 for j in range(J - 1, -1, -1):
-                    c0 = C[j, 0]
-                    c1 = C[j, 1]
-                    c2 = C[j, 2]
-                    c3 = C[j, 3]
-                    c4 = C[j, 4]
-                    c5 = C[j, 5]
-                    c6 = C[j, 6]
-                    c7 = C[j, 7]
-                    c8 = C[j, 8]
-                    t0 = C[j, 9]
-                    t1 = C[j, 10]
-                    t2 = C[j, 11]
-                    cq = trig_t[j, 0]
+                    c0 = consts[i, j, 0]
+                    c1 = consts[i, j, 1]
+                    c2 = consts[i, j, 2]
+                    c3 = consts[i, j, 3]
+                    c4 = consts[i, j, 4]
+                    c5 = consts[i, j, 5]
+                    c6 = consts[i, j, 6]
+                    c7 = consts[i, j, 7]
+                    c8 = consts[i, j, 8]
+                    t0 = consts[i, j, 9]
+                    t1 = consts[i, j, 10]
+                    t2 = consts[i, j, 11]
                     if lon[j] == 1:
                         # the temperature's factor on this joint's translation, sample by sample
                         # (loops of their own, so that the plain ones below stay as they were)
-                        fj = lscale[j]
                         if jtype[j] == REVOLUTE:
-                            sq = trig_t[j, 1]
                             for k in range(nb):
-                                x = xs[k]
-                                y = ys[k]
-                                z = zs[k]
-                                f = fj[b + k]
+                                x = block[i, 0, k]
+                                y = block[i, 1, k]
+                                z = block[i, 2, k]
+                                f = lscale[j, b + k]
                                 nx = c0 * x + c1 * y + c2 * z + t0 * f
                                 ny = c3 * x + c4 * y + c5 * z + t1 * f
                                 nz = c6 * x + c7 * y + c8 * z + t2 * f
-                                c = cq[b + k]
-                                s = sq[b + k]
-                                xs[k] = c * nx - s * ny
-                                ys[k] = s * nx + c * ny
-                                zs[k] = nz
+                                c = trig_t[j, 0, b + k]
+                                s = trig_t[j, 1, b + k]
+                                block[i, 0, k] = c * nx - s * ny
+                                block[i, 1, k] = s * nx + c * ny
+                                block[i, 2, k] = nz
                         else:
                             for k in range(nb):
-                                x = xs[k]
-                                y = ys[k]
-                                z = zs[k]
-                                f = fj[b + k]
-                                xs[k] = c0 * x + c1 * y + c2 * z + t0 * f
-                                ys[k] = c3 * x + c4 * y + c5 * z + t1 * f
-                                zs[k] = c6 * x + c7 * y + c8 * z + t2 * f + cq[b + k]
+                                x = block[i, 0, k]
+                                y = block[i, 1, k]
+                                z = block[i, 2, k]
+                                f = lscale[j, b + k]
+                                block[i, 0, k] = c0 * x + c1 * y + c2 * z + t0 * f
+                                block[i, 1, k] = c3 * x + c4 * y + c5 * z + t1 * f
+                                block[i, 2, k] = c6 * x + c7 * y + c8 * z + t2 * f + trig_t[j, 0, b + k]
                     elif jtype[j] == REVOLUTE:
-                        sq = trig_t[j, 1]
                         for k in range(nb):
-                            x = xs[k]
-                            y = ys[k]
-                            z = zs[k]
+                            x = block[i, 0, k]
+                            y = block[i, 1, k]
+                            z = block[i, 2, k]
                             nx = c0 * x + c1 * y + c2 * z + t0
                             ny = c3 * x + c4 * y + c5 * z + t1
                             nz = c6 * x + c7 * y + c8 * z + t2
-                            c = cq[b + k]
-                            s = sq[b + k]
-                            xs[k] = c * nx - s * ny
-                            ys[k] = s * nx + c * ny
-                            zs[k] = nz
+                            c = trig_t[j, 0, b + k]
+                            s = trig_t[j, 1, b + k]
+                            block[i, 0, k] = c * nx - s * ny
+                            block[i, 1, k] = s * nx + c * ny
+                            block[i, 2, k] = nz
                     else:
                         for k in range(nb):
-                            x = xs[k]
-                            y = ys[k]
-                            z = zs[k]
-                            xs[k] = c0 * x + c1 * y + c2 * z + t0
-                            ys[k] = c3 * x + c4 * y + c5 * z + t1
-                            zs[k] = c6 * x + c7 * y + c8 * z + t2 + cq[b + k]
+                            x = block[i, 0, k]
+                            y = block[i, 1, k]
+                            z = block[i, 2, k]
+                            block[i, 0, k] = c0 * x + c1 * y + c2 * z + t0
+                            block[i, 1, k] = c3 * x + c4 * y + c5 * z + t1
+                            block[i, 2, k] = c6 * x + c7 * y + c8 * z + t2 + trig_t[j, 0, b + k]
                 if b == s0:
-                    ox = xs[0]
-                    oy = ys[0]
-                    oz = zs[0]
+                    ox = block[i, 0, 0]
+                    oy = block[i, 1, 0]
+                    oz = block[i, 2, 0]
                 for k in range(nb):
-                    dx = xs[k] - ox
-                    dy = ys[k] - oy
-                    dz = zs[k] - oz
+                    dx = block[i, 0, k] - ox
+                    dy = block[i, 1, k] - oy
+                    dz = block[i, 2, k] - oz
                     a1x += dx
                     a1y += dy
                     a1z += dz
