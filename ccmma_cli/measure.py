@@ -14,7 +14,7 @@ from ccmma_cli.atomic import Kind
 from ccmma_cli.errors import CalibrationError, SessionError
 from ccmma_cli.kinematics import positions
 from ccmma_cli.result import CalibrationModel
-from ccmma_cli.thermal import Scales, link_scales, log_policy, tool_scales
+from ccmma_cli.thermal import Scales, log_policy
 
 HDF5_SUFFIXES = (".h5", ".hdf5")
 AXES = ("x", "y", "z")
@@ -82,11 +82,7 @@ def measure_points(cal: CalibrationModel, readings: np.ndarray, arm_temperature_
                                f"found {q.shape}", path=cal.source, field="readings")
     if not np.all(np.isfinite(q)):
         raise SessionError("expected finite readings, found NaN/Inf", field="readings")
-    scales = None
-    if arm_temperature_C is not None:
-        scales = Scales(link=link_scales(cal.arm, arm_temperature_C, q.shape[0]),
-                        tool=tool_scales(cal.arm, arm_temperature_C, q.shape[0]))
-    return positions(cal.arm, q, cal.errors, scales)
+    return positions(cal.arm, q, cal.errors, Scales.of_arm(cal.arm, arm_temperature_C, q.shape[0]))
 
 
 def log_temperatures(cal: CalibrationModel, log: MeasureLog) -> tuple[np.ndarray | None, list[str]]:

@@ -491,7 +491,9 @@ def pool_sessions(sessions: list[Session]) -> Session:
                                fix="calibrate one arm at a time")
     boards, factors, files, offset = {}, {}, [], 0
     readings, hole, placement, time_s, arm_t = [], [], [], [], []
-    with_temps = [s.arm_temperature_C is not None for s in sessions]
+    with_temps = any(s.arm_temperature_C is not None for s in sessions)
+    # per-joint temperatures in one file make every file's per joint
+    per_joint = any(s.arm_temperature_C is not None and s.arm_temperature_C.ndim == 2 for s in sessions)
     for s in sessions:
         local = np.unique(s.placement)
         for p in local:
@@ -504,11 +506,9 @@ def pool_sessions(sessions: list[Session]) -> Session:
         hole.append(s.hole)
         placement.append(s.placement + offset)
         time_s.append(s.time_s)
-        if any(with_temps):
-            # a file without arm temperatures is at 20 °C, as it would be alone; per-joint
-            # temperatures in one file make every file's per joint
+        if with_temps:
+            # a file without arm temperatures is at 20 °C, as it would be alone
             t = np.full(s.n_samples, REFERENCE_C) if s.arm_temperature_C is None else s.arm_temperature_C
-            per_joint = any(x.arm_temperature_C is not None and x.arm_temperature_C.ndim == 2 for x in sessions)
             arm_t.append(np.repeat(t[:, None], s.n_joints, axis=1) if per_joint and t.ndim == 1 else t)
         offset += int(s.placement.max()) + 1
     n_holes = max(s.n_holes for s in sessions)

@@ -13,6 +13,7 @@ exactly as before.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,11 +88,16 @@ class Scales:
         return cls()
 
     @classmethod
+    def of_arm(cls, arm: ArmModel, arm_temperature_C: np.ndarray | None, n_samples: int) -> Scales:
+        """The arm's factors alone (a log to measure: no board)."""
+        return cls(link=link_scales(arm, arm_temperature_C, n_samples),
+                   tool=tool_scales(arm, arm_temperature_C, n_samples))
+
+    @classmethod
     def of(cls, arm: ArmModel, session) -> Scales:
         board = board_factors(session)
-        return cls(link=link_scales(arm, session.arm_temperature_C, session.n_samples),
-                   tool=tool_scales(arm, session.arm_temperature_C, session.n_samples),
-                   board=None if all(v == 1.0 for v in board.values()) else board)
+        return dataclasses.replace(cls.of_arm(arm, session.arm_temperature_C, session.n_samples),
+                                   board=None if all(v == 1.0 for v in board.values()) else board)
 
     @property
     def applied(self) -> bool:
