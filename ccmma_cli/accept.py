@@ -13,6 +13,7 @@ import numpy as np
 from ccmma_cli import kinematics
 from ccmma_cli.artefact import fit_sphere
 from ccmma_cli.errors import ConfigError
+from ccmma_cli.groups import unique_ints
 from ccmma_cli.result import CalibrationModel
 from ccmma_cli.session import Session
 from ccmma_cli.spec import Spec, decide, overall
@@ -85,8 +86,8 @@ def board_rows(cal: CalibrationModel, session: Session, spec: Spec, pairs=None) 
     scales = Scales.of(cal.arm, session) if apply else Scales.off()
     pos = kinematics.positions(cal.arm, session.readings, cal.errors, scales)
     rows = []
-    for p in np.unique(session.placement):
-        visited = np.unique(session.hole[session.placement == p])
+    for p in unique_ints(session.placement):
+        visited = unique_ints(session.hole[session.placement == p])
         chosen = pairs if pairs is not None else default_pairs(visited)
         for a, b in chosen:
             missing = [h for h in (a, b) if h not in visited]
@@ -98,8 +99,8 @@ def board_rows(cal: CalibrationModel, session: Session, spec: Spec, pairs=None) 
             length = float(np.linalg.norm(session.board_positions_mm[b] - session.board_positions_mm[a]))
             rows.append(_row("E_UNI", session, p, (a, b), length, e.size, 1000.0 * float(np.max(np.abs(e))),
                              spec.mpe_length_um(length), spec.u_length_um))
-    for p in np.unique(session.placement):
-        for h in np.unique(session.hole[session.placement == p]):
+    for p in unique_ints(session.placement):
+        for h in unique_ints(session.hole[session.placement == p]):
             pts = pos[(session.placement == p) & (session.hole == h)]
             ldia = 2.0 * float(np.max(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))
             rows.append(_row("L_DIA", session, p, (h,), None, pts.shape[0], 1000.0 * ldia, spec.ldia_um,

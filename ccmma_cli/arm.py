@@ -317,14 +317,17 @@ def _construct_mapping(loader, node, deep=False):
     seen = {}
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=True)
+        line = key_node.start_mark.line + 1
         try:
-            first = seen.setdefault(key, key_node.start_mark.line + 1)
+            first = seen.get(key)
+            seen[key] = line
         except TypeError:           # an unhashable key: let the base constructor report it
             continue
-        if first != key_node.start_mark.line + 1:
+        if first is not None:       # also on one line: {a: 1, a: 2}
+            where = f"lines {first} and {line}" if first != line else f"both on line {line}"
             raise yaml.constructor.ConstructorError(
-                None, None, f"the key {short_repr(key)} is given twice (lines {first} and "
-                            f"{key_node.start_mark.line + 1}); YAML would keep only the last", key_node.start_mark)
+                None, None, f"the key {short_repr(key)} is given twice ({where}); YAML would keep only the last",
+                key_node.start_mark)
     return yaml.SafeLoader.construct_mapping(loader, node, deep)
 
 
@@ -337,9 +340,27 @@ _StrictLoader.add_implicit_resolver(
     list("-+0123456789."))
 
 
+if getattr(yaml, "__with_libyaml__", False):
+    class _StrictCLoader(yaml.cyaml.CParser, yaml.constructor.SafeConstructor, yaml.resolver.Resolver):
+        """The same rules on libyaml's parser (yaml.CSafeLoader's bases): 10-20x faster, which
+        matters for the calibration YAML that `--force` reads back before replacing it (~0.08 s
+        each with the pure-Python parser). libyaml refuses deep nesting itself."""
+
+        def __init__(self, stream):
+            yaml.cyaml.CParser.__init__(self, stream)
+            yaml.constructor.SafeConstructor.__init__(self)
+            yaml.resolver.Resolver.__init__(self)
+
+    _StrictCLoader.yaml_constructors = _StrictLoader.yaml_constructors
+    _StrictCLoader.yaml_implicit_resolvers = _StrictLoader.yaml_implicit_resolvers
+    _LOADER = _StrictCLoader
+else:                                   # a PyYAML built without libyaml
+    _LOADER = _StrictLoader
+
+
 def parse_yaml(text: str):
     """Safe-load YAML text with the strict rules of every ccmma reader (see _StrictLoader)."""
-    return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    return yaml.load(text, Loader=_LOADER)  # noqa: S506 - SafeLoader's constructor and resolver
 
 
 def load_yaml(path: Path, error=ConfigError):

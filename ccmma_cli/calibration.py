@@ -11,10 +11,12 @@ import numpy as np
 
 from ccmma_cli import aliases, checks, identify
 from ccmma_cli.arm import ArmModel
+from ccmma_cli.design import Design, ErrorStats
 from ccmma_cli.errors import CalibrationError
+from ccmma_cli.groups import unique_ints
 from ccmma_cli.gsaa import Gsaa, SolverResult
 from ccmma_cli.kinematics import positions
-from ccmma_cli.objective import Design, ErrorStats, Objective
+from ccmma_cli.objective import Objective
 from ccmma_cli.polish import PolishResult, polish
 from ccmma_cli.session import Session, range_warnings
 from ccmma_cli.settings import OptimizerConfig
@@ -75,8 +77,8 @@ class Calibration:
 def session_warnings(arm: ArmModel, session: Session, thermal: bool = True) -> list[str]:
     """Operator mistakes that do not stop a calibration but weaken it."""
     out = []
-    for p in np.unique(session.placement):
-        holes = np.unique(session.hole[session.placement == p])
+    for p in unique_ints(session.placement):
+        holes = unique_ints(session.hole[session.placement == p])
         if holes.size == 1:
             out.append(f"placement {int(p)} has only one hole ({int(np.sum(session.placement == p))} samples): "
                        "it adds repeatability but no length information")

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ccmma_cli.arm import FIELDS, ArmModel
-from ccmma_cli.objective import Design, ErrorStats
+from ccmma_cli.design import Design, ErrorStats
 
 BOX_EXCESS_LIMIT = 0.1          # box widths outside the box
 LENGTH_FRACTION_LIMIT = 0.005   # of a nominal length

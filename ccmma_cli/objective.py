@@ -14,9 +14,8 @@ import numpy as np
 
 from ccmma_cli import _kernels
 from ccmma_cli.arm import ArmModel
-from ccmma_cli.errors import CalibrationError
+from ccmma_cli.design import ErrorStats, Summary, make_design
 from ccmma_cli.kinematics import as_population, joint_types, positions_population, reading_trig_t
-from ccmma_cli.session import group_keys
 from ccmma_cli.thermal import Scales
 
 BLOCK = 128  # samples pushed through the chain together in the kernel (measured: 64-128 best)
@@ -69,119 +68,6 @@ class JacobianSummary:
                                R=np.ascontiguousarray(self.R[:, :, keep]), n_nuis=a,
                                with_resid=self.with_resid, J_l=self.J_l[:, index], r_l=self.r_l,
                                centroids=self.centroids, move_sq=self.move_sq[index])
-
-
-@dataclass(frozen=True, eq=False)
-class Design:
-    """Which samples belong together and which distances are known.
-
-    A group is one hole of one placement. Samples are processed in `order` (sorted by group);
-    group g holds sorted samples group_start[g] .. group_start[g+1]-1."""
-
-    order: np.ndarray            # (N,) original index of each sorted sample
-    labels: np.ndarray           # (N,) group of each sample, original order
-    group_start: np.ndarray      # (G+1,)
-    group_placement: np.ndarray  # (G,)
-    group_hole: np.ndarray       # (G,)
-    group_count: np.ndarray      # (G,)
-    pair_a: np.ndarray           # (K,) group indices, same placement, a < b
-    pair_b: np.ndarray           # (K,)
-    pair_dist_mm: np.ndarray     # (K,) certified distance between the two holes
-    pair_weight: np.ndarray      # (K,) n_a n_b / (n_a + n_b)
-
-    @property
-    def n_groups(self) -> int:
-        return int(self.group_count.shape[0])
-
-    @property
-    def n_pairs(self) -> int:
-        return int(self.pair_a.shape[0])
-
-    @property
-    def n_placements(self) -> int:
-        return int(np.unique(self.group_placement).shape[0])
-
-
-def make_design(hole, placement, board_positions_mm) -> Design:
-    """`board_positions_mm`: one board (n_holes, 3) for every placement, or a mapping placement ->
-    its own board (sessions pooled from several files, each with its board)."""
-    hole = np.asarray(hole, dtype=np.int64)
-    placement = np.asarray(placement, dtype=np.int64)
-    if isinstance(board_positions_mm, dict):
-        boards = {int(k): np.asarray(v, dtype=np.float64) for k, v in board_positions_mm.items()}
-    else:
-        one = np.asarray(board_positions_mm, dtype=np.float64)
-        boards = {int(p): one for p in np.unique(placement)}
-    # one integer key per (placement, hole), sorted stably: the order of
-    # lexsort((index, hole, placement)) without np.unique(axis=0)
-    key, places, holes = group_keys(placement, hole)
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    first = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]])) if ks.size else np.zeros(0, np.int64)
-    counts = np.diff(np.append(first, ks.size))
-    labels = np.empty(ks.size, dtype=np.int64)
-    labels[order] = np.repeat(np.arange(first.size), counts)
-    uk = ks[first]
-    uniq = np.stack([places[uk // max(holes.size, 1)], holes[uk % max(holes.size, 1)]], axis=1)
-    if np.any(counts < 2):
-        g = int(np.argmin(counts))
-        raise CalibrationError(f"placement {uniq[g, 0]} hole {uniq[g, 1]} has {counts[g]} sample; "
-                               "a hole needs at least 2 (3 or more to say anything)", field="/hole")
-    start = np.zeros(len(uniq) + 1, dtype=np.int64)
-    start[1:] = np.cumsum(counts)
-    pa, pb, dist, w = [], [], [], []
-    for a in range(len(uniq)):
-        for b in range(a + 1, len(uniq)):
-            if uniq[a, 0] != uniq[b, 0]:
-                continue  # distances are only known within one placement
-            pa.append(a)
-            pb.append(b)
-            board = boards[int(uniq[a, 0])]
-            dist.append(float(np.linalg.norm(board[uniq[a, 1]] - board[uniq[b, 1]])))
-            w.append(counts[a] * counts[b] / (counts[a] + counts[b]))
-    return Design(order=order, labels=labels, group_start=start,
-                  group_placement=uniq[:, 0].copy(), group_hole=uniq[:, 1].copy(),
-                  group_count=counts.astype(np.int64),
-                  pair_a=np.array(pa, dtype=np.int64), pair_b=np.array(pb, dtype=np.int64),
-                  pair_dist_mm=np.array(dist, dtype=np.float64),
-                  pair_weight=np.array(w, dtype=np.float64))
-
-
-@dataclass(frozen=True)
-class Summary:
-    """max, mean, population std (ddof = 0) and count of a set of errors, mm."""
-
-    max_mm: float
-    mean_mm: float
-    std_mm: float
-    count: int
-
-    @classmethod
-    def of(cls, values) -> Summary:
-        v = np.abs(np.asarray(values, dtype=np.float64))
-        if v.size == 0:
-            return cls(float("nan"), float("nan"), float("nan"), 0)
-        return cls(float(v.max()), float(v.mean()), float(v.std()), int(v.size))
-
-    def to_dict(self) -> dict:
-        return {"max": self.max_mm, "mean": self.mean_mm, "std": self.std_mm, "count": self.count}
-
-
-@dataclass(frozen=True, eq=False)
-class ErrorStats:
-    """MODEL.md §6 for one parameter vector: position errors |p_r - c_gh| per sample (original
-    order) and signed length errors |c_a - c_b| - D_ab per hole pair."""
-
-    position: Summary
-    length: Summary
-    position_errors_mm: np.ndarray   # (N,)
-    length_errors_mm: np.ndarray     # (K,) signed
-    positions_mm: np.ndarray         # (N, 3)
-    centroids_mm: np.ndarray         # (G, 3)
-    objective: float
-
-    def to_dict(self) -> dict:
-        return {"position": self.position.to_dict(), "length": self.length.to_dict()}
 
 
 class Objective:

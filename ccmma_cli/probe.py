@@ -22,9 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ccmma_cli.arm import ArmModel
+from ccmma_cli.design import Design, make_design
 from ccmma_cli.errors import CalibrationError
 from ccmma_cli.kinematics import positions_population
-from ccmma_cli.objective import Design, make_design
 
 COMPONENTS = ("tool_x", "tool_y", "tool_z")
 

@@ -33,8 +33,8 @@ import yaml
 from ccmma_cli import __version__
 from ccmma_cli.arm import FIELD_UNITS
 from ccmma_cli.atomic import TEMP_PREFIX, check_folder
+from ccmma_cli.design import Design, ErrorStats, Summary
 from ccmma_cli.errors import CcmmaError, OutputError
-from ccmma_cli.objective import Design, ErrorStats, Summary
 from ccmma_cli.result import CALIBRATION_FORMAT, plain, read_calibration
 
 INSTALL_HINT = ("install the optional plot extra: pip install 'ccmma[plot]' (in a checkout: "
@@ -55,6 +55,8 @@ AFTER = "#1f5fa8"       # blue: the calibrated arm
 
 
 LABEL_BLOCK = 65536     # samples per block of the label recovery
+SCATTER_CAP = 50_000    # samples the deviation scatter draws at most (plus every hole's extremes)
+SCATTER_EXTREMES = 25   # the largest deviations of every hole, always drawn
 
 
 class ReportError(CcmmaError):
@@ -417,6 +419,25 @@ def fig_position_errors(figs: _Figures, fit: Fitted) -> None:
     figs.save(fig, "position_errors")
 
 
+def shown_samples(design: Design, dev: np.ndarray, cap: int, extremes: int) -> list[np.ndarray]:
+    """Per group, the samples the deviation scatter draws (original indices, recording order):
+    all of them up to `cap` samples in total; beyond, every group's share of `cap` evenly
+    spread over its recording order (drift stays visible) plus its `extremes` largest |dev|
+    (the envelope, which is what a scatter of 10^6 overdrawn points shows, stays exact)."""
+    n = dev.shape[0]
+    out = []
+    for g in range(design.n_groups):
+        idx = np.sort(design.order[design.group_start[g]:design.group_start[g + 1]])
+        if n > cap and idx.size > extremes:
+            m = max(1, (cap * idx.size) // n)
+            spread = idx[(np.arange(m) * idx.size) // m]
+            size = np.einsum("ij,ij->i", dev[idx], dev[idx])
+            far = idx[np.argpartition(size, idx.size - extremes)[idx.size - extremes:]]
+            idx = np.union1d(spread, far)
+        out.append(idx)
+    return out
+
+
 def fig_hole_deviations(figs: _Figures, fit: Fitted) -> None:
     d = fit.design
     dev = (fit.after.positions_mm - fit.after.centroids_mm[d.labels]) * 1000.0   # µm
@@ -426,10 +447,10 @@ def fig_hole_deviations(figs: _Figures, fit: Fitted) -> None:
     gs = fig.add_gridspec(1, 2, width_ratios=[1, 1.45])
     ax_xy, ax_z = fig.add_subplot(gs[0]), fig.add_subplot(gs[1])
     rng = np.random.default_rng(0)
-    for g in range(d.n_groups):
-        m = d.labels == g
+    shown = shown_samples(d, dev, SCATTER_CAP, SCATTER_EXTREMES)
+    for g, m in enumerate(shown):
         ax_xy.scatter(dev[m, 0], dev[m, 1], s=7, color=colours[g], alpha=0.7, linewidths=0)
-        x = g + rng.uniform(-0.28, 0.28, int(m.sum()))
+        x = g + rng.uniform(-0.28, 0.28, m.size)
         ax_z.scatter(x, dev[m, 2], s=7, color=colours[g], alpha=0.7, linewidths=0)
         ax_z.plot([g - 0.36, g + 0.36], [0, 0], color="0.25", linewidth=0.8)
     lim = float(np.max(np.abs(dev[:, :2]))) * 1.08 if dev.size else 1.0
@@ -449,7 +470,10 @@ def fig_hole_deviations(figs: _Figures, fit: Fitted) -> None:
     ax_z.set_xlabel("hole" if np.unique(d.group_placement).size == 1 else "placement, hole")
     ax_z.set_ylabel("z deviation, µm")
     ax_z.set_title("z, per hole (colours as in x–y)")
-    fig.suptitle("Deviation of each sample from its hole's centroid, after calibration", fontsize=10.5)
+    n_shown = sum(m.size for m in shown)
+    fig.suptitle("Deviation of each sample from its hole's centroid, after calibration" + (
+        f"\n({n_shown:,} of {dev.shape[0]:,} samples drawn: each hole's share in recording order and its "
+        f"{SCATTER_EXTREMES} largest)" if n_shown < dev.shape[0] else ""), fontsize=10.5)
     figs.save(fig, "hole_deviations")
 
 
@@ -795,13 +819,25 @@ def render_html(fit: Fitted, tables: dict, session_reports: list[dict], calibrat
 
 # ---------------------------------------------------------------------------------- make_report
 
-FORK_ABOVE = 100_000    # samples beyond which the deviation figure is drawn in a second process
+FORK_ABOVE = 0          # samples above which figures are drawn in two processes (0: always)
+# drawn by the child: about half of the drawing time (each figure is 0.3-0.7 s of matplotlib
+# whatever the session's size; the deviation scatter is capped at SCATTER_CAP samples)
+CHILD_FIGURES = ("hole_deviations", "convergence", "identified_errors")
+
+
+def _draw(figs: _Figures, fit: Fitted, keys) -> None:
+    # looked up when called, not at import: tests replace a figure function
+    draw = {"position_errors": fig_position_errors, "hole_deviations": fig_hole_deviations,
+            "length_errors": fig_length_errors, "convergence": fig_convergence,
+            "identified_errors": fig_identified}
+    for key in keys:
+        draw[key](figs, fit)
 
 
 def _fork(draw) -> int | None:
-    """Run draw() in a forked child (POSIX; None elsewhere): the figure of every sample's
-    deviation is most of a large report's drawing, and the other four are drawn meanwhile. The
-    child writes only its own PNG and leaves by os._exit (no atexit, no buffered output)."""
+    """Run draw() in a forked child (POSIX; None elsewhere): matplotlib is single-threaded
+    Python, so the figures are drawn by two processes, the parent's meanwhile. The child writes
+    only its own PNGs and leaves by os._exit (no atexit, no buffered output)."""
     if not hasattr(os, "fork"):
         return None
     pid = os.fork()
@@ -844,7 +880,6 @@ def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessio
     _matplotlib()                              # fail early, before any work, when it is missing
     check_out_dir(out_dir, force, inputs)
     fit = load_fitted(calibration_h5, allow_implausible=allow_implausible)
-    tables = fitted_tables(fit)
     reports = []
     acceptance = None
     if spec is not None and not sessions:
@@ -877,24 +912,18 @@ def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessio
         import matplotlib
         with matplotlib.rc_context(RC):
             figs = _Figures(tmp)
-            big = fit.after.positions_mm.shape[0] > FORK_ABOVE
-            child = _fork(lambda: fig_hole_deviations(figs, fit)) if big else None
+            two = fit.after.positions_mm.shape[0] > FORK_ABOVE
+            child = _fork(lambda: _draw(figs, fit, CHILD_FIGURES)) if two else None
             try:
-                fig_position_errors(figs, fit)
-                if child is None:
-                    fig_hole_deviations(figs, fit)
-                fig_length_errors(figs, fit)
-                fig_convergence(figs, fit)
-                fig_identified(figs, fit)
+                tables = fitted_tables(fit)
+                _draw(figs, fit, [k for k in FIGURES if child is None or k not in CHILD_FIGURES])
             except BaseException:
                 _reap(child, kill=True)
                 raise
             if child is not None:
                 if not _reap(child):
-                    fig_hole_deviations(figs, fit)     # the child failed: here, where an error is reported
-                order = list(FIGURES.values())
-                figs.written = sorted(set(figs.written) | {tmp / FIGURES["hole_deviations"]},
-                                      key=lambda p: order.index(p.name))
+                    _draw(figs, fit, CHILD_FIGURES)    # the child failed: here, where an error is reported
+                figs.written = [tmp / name for name in FIGURES.values()]
         (tmp / "index.html").write_text(render_html(fit, tables, reports, calibration_h5, acceptance),
                                         encoding="utf-8")
         saved = {"fitted": tables, "sessions": reports, **({"acceptance": plain(acceptance)} if acceptance else {})}

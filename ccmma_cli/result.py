@@ -17,6 +17,7 @@ import platform
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import h5py
 import numpy as np
@@ -25,9 +26,12 @@ import yaml
 from ccmma_cli import __version__
 from ccmma_cli.arm import FIELDS, ArmModel, arm_from_dict, errors_from_dict, errors_to_list, parse_yaml_text
 from ccmma_cli.atomic import Kind, atomic_outputs, hdf5_file, in_folder
-from ccmma_cli.calibration import Calibration
 from ccmma_cli.errors import CalibrationError, ConfigError
+from ccmma_cli.groups import unique_ints
 from ccmma_cli.session import Session, group_keys
+
+if TYPE_CHECKING:     # only annotations: readers of a calibration (report) need no kernels
+    from ccmma_cli.calibration import Calibration
 
 CALIBRATION_FORMAT = "ccmma-calibration"
 CALIBRATION_FORMAT_VERSION = 1
@@ -153,11 +157,11 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
             "sha256": "" if session.files else session_sha256,
             "files": list(session.files) or [{"path": str(Path(session.source).resolve()) if session.source else "",
                                                "sha256": session_sha256, "samples": session.n_samples,
-                                               "placements": sorted(int(p) for p in np.unique(session.placement))}],
+                                               "placements": sorted(int(p) for p in unique_ints(session.placement))}],
             "samples": session.n_samples,
             "samples_used": int(cal.used.sum()),
-            "placements": int(np.unique(session.placement).size),
-            "holes": int(np.unique(group_keys(session.placement, session.hole)[0]).size),
+            "placements": int(unique_ints(session.placement).size),
+            "holes": int(unique_ints(group_keys(session.placement, session.hole)[0]).size),
             "hole_pairs": int(cal.after.length.count),
         },
         "arm_config": cal.arm.to_dict(),

@@ -19,6 +19,7 @@ import numpy as np
 
 from ccmma_cli.atomic import Kind, atomic_output, hdf5_file
 from ccmma_cli.errors import SessionError
+from ccmma_cli.groups import unique_ints
 from ccmma_cli.thermal import REFERENCE_C, board_scale
 
 # Plausibility limits: far beyond any calibration board, small enough that nothing overflows
@@ -359,15 +360,15 @@ def group_keys(placement, hole) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(key (N,) int64, placements, holes): one integer per (placement, hole) whose order is
     the lexicographic order of the pairs; pair of key k = (placements[k // H], holes[k % H]),
     H = holes.size. Instead of np.unique(axis=0), which sorts rows as records (1.5 s for 10^6)."""
-    places, p_rank = np.unique(np.asarray(placement), return_inverse=True)
-    holes, h_rank = np.unique(np.asarray(hole), return_inverse=True)
+    places, p_rank = unique_ints(placement, return_inverse=True)
+    holes, h_rank = unique_ints(hole, return_inverse=True)
     return p_rank.ravel().astype(np.int64) * max(holes.size, 1) + h_rank.ravel(), places, holes
 
 
 def check_samples_per_hole(placement: np.ndarray, hole: np.ndarray, path: str, field_name: str) -> None:
     """Refuse a hole (of a placement) with fewer than MIN_SAMPLES_PER_HOLE samples."""
     key, places, holes = group_keys(placement, hole)
-    uk, counts = np.unique(key, return_counts=True)
+    uk, counts = unique_ints(key, return_counts=True)
     pairs = np.stack([places[uk // max(holes.size, 1)], holes[uk % max(holes.size, 1)]], axis=1)
     few = np.flatnonzero(counts < MIN_SAMPLES_PER_HOLE)
     if few.size:
@@ -495,7 +496,7 @@ def pool_sessions(sessions: list[Session]) -> Session:
     # per-joint temperatures in one file make every file's per joint
     per_joint = any(s.arm_temperature_C is not None and s.arm_temperature_C.ndim == 2 for s in sessions)
     for s in sessions:
-        local = np.unique(s.placement)
+        local = unique_ints(s.placement)
         for p in local:
             boards[int(p) + offset] = s.board_positions_mm
             factors[int(p) + offset] = board_scale(s.board_cte_per_K, s.board_temperature_C, int(p))
@@ -1012,9 +1013,9 @@ def describe_session(session: Session, arm=None) -> dict:
     names = (tuple(arm.joint_names) if arm is not None and len(arm.joint_names) == n_joints
              else tuple(f"q{j + 1}" for j in range(n_joints)))
     placements = []
-    for p in np.unique(session.placement):
+    for p in unique_ints(session.placement):
         mask = session.placement == p
-        holes, counts = np.unique(session.hole[mask], return_counts=True)
+        holes, counts = unique_ints(session.hole[mask], return_counts=True)
         entry = {"placement": int(p), "n_samples": int(mask.sum()),
                  "holes": [{"hole": int(h), "n_samples": int(c)} for h, c in zip(holes, counts, strict=True)]}
         if session.board_temperature_C is not None:

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ccmma_cli.arm import ArmModel
+from ccmma_cli.groups import unique_ints
 
 REFERENCE_C = 20.0
 
@@ -71,7 +72,7 @@ def board_factors(session) -> dict:
     if session.board_factors is not None:
         return dict(session.board_factors)
     return {int(p): board_scale(session.board_cte_per_K, session.board_temperature_C, int(p))
-            for p in np.unique(session.placement)}
+            for p in unique_ints(session.placement)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,7 +132,7 @@ class Scales:
         if self.board is None:
             return board_positions_mm
         out = {}
-        for p in np.unique(placements):
+        for p in unique_ints(placements):
             b = board_positions_mm[int(p)] if isinstance(board_positions_mm, dict) else board_positions_mm
             out[int(p)] = np.asarray(b, dtype=np.float64) * self.board.get(int(p), 1.0)
         return out

@@ -10,15 +10,19 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ccmma_cli.arm import finite_float, load_yaml, short_repr
+from ccmma_cli.design import ErrorStats
 from ccmma_cli.errors import CalibrationError, ConfigError
-from ccmma_cli.objective import ErrorStats, Objective
-from ccmma_cli.result import CalibrationModel
 from ccmma_cli.session import Session, read_session, require_board
 from ccmma_cli.thermal import log_policy
+
+if TYPE_CHECKING:     # at run time imported where used: `report` reads these tables without the kernels
+    from ccmma_cli.objective import Objective
+    from ccmma_cli.result import CalibrationModel
 
 
 @dataclass(frozen=True)
@@ -110,6 +114,7 @@ def verify_session(cal: CalibrationModel, session: Session, uncertainty: bool = 
     check_arm(cal, session)
     apply, thermal_warnings = log_policy(cal.document, cal.arm, session.arm_temperature_C is not None,
                                          session.board_temperature_C is not None, session.source)
+    from ccmma_cli.objective import Objective
     objective = Objective.from_session(cal.arm, session, thermal=apply)
     before = objective.stats(None)
     after = objective.stats(cal.errors)

@@ -247,3 +247,35 @@ def test_errors_from_dict_missing_keys_are_zero_and_refusals():
     with pytest.raises(ConfigError) as info:
         errors_from_dict([{}, {"l": "x"}, {}], 3)
     assert info.value.field == "errors[1].l"
+
+
+# ------------------------------------------------------------------------------ the YAML reader
+
+
+def _every_yaml_text() -> list[str]:
+    """The shipped configs and sample goldens plus the strict rules' edge cases."""
+    repo = CONFIGS.parent
+    texts = [p.read_text(encoding="utf-8") for p in sorted([*CONFIGS.glob("*.yaml"),
+                                                           *(repo / "sample_sessions").glob("*.yaml")])]
+    return texts + ["x: 1e-5\ny: -2.5E+3\nz: .inf\nw: 0x10\nv: 1_000\n", "a: [1, {b: null, c: ~}]\n", "{}\n", ""]
+
+
+def test_libyaml_reader_reads_what_the_python_reader_reads():
+    """parse_yaml uses libyaml's parser with the same constructor and resolvers when PyYAML has
+    it; both must give the same documents (and 1e-5 a float, YAML 1.2's reading)."""
+    from ccmma_cli import arm as arm_module
+    texts = _every_yaml_text()
+    assert len(texts) > 8
+    for text in texts:
+        assert yaml.load(text, Loader=arm_module._LOADER) == yaml.load(text, Loader=arm_module._StrictLoader)  # noqa: S506
+    assert arm_module.parse_yaml("x: 1e-5\n") == {"x": 1e-5}
+
+
+@pytest.mark.parametrize("text, where", [("a: 1\nb: 2\na: 3\n", "lines 1 and 3"),
+                                         ("{a: 1, a: 2}\n", "both on line 1"),
+                                         ("top:\n  k: [1]\n  k: [2]\n", "lines 2 and 3")])
+def test_a_key_given_twice_is_refused_by_both_readers(text, where):
+    from ccmma_cli import arm as arm_module
+    for loader in {arm_module._LOADER, arm_module._StrictLoader}:
+        with pytest.raises(yaml.constructor.ConstructorError, match=f"given twice \\({where}\\)"):
+            yaml.load(text, Loader=loader)  # noqa: S506

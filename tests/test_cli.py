@@ -215,3 +215,22 @@ def test_scipy_optimize_is_imported_only_when_the_polish_runs(tmp_path):
     assert _scipy_optimize_loaded("calibrate", str(PAPER), "-o", str(tmp_path / "p"), "-q") == ("False", "True")
     doc = yaml.safe_load((tmp_path / "p.yaml").read_text())
     assert doc["optimizer"]["polish"]["evaluations"] > 0      # the polish did run, with its import
+
+
+def test_report_runs_without_the_kernels(tmp_path):
+    """A report reads stored arrays: it must not import numba (~0.3 s) or scipy.optimize; with
+    sessions to verify (which evaluates them) it does need the kernels."""
+    pytest.importorskip("matplotlib")
+    r = run("calibrate", PAPER, "-o", tmp_path / "c", "-q")
+    assert r.exit_code == 0, r.output
+    probe = ("import sys\nimport ccmma_cli.cli\nsys.argv = ['ccmma'] + sys.argv[1:]\n"
+             "try:\n    ccmma_cli.cli.main()\nfinally:\n"
+             "    print('numba' in sys.modules, 'scipy.optimize' in sys.modules, file=sys.stderr)\n")
+
+    def loaded(*args):
+        p = subprocess.run([sys.executable, "-c", probe, *map(str, args)], capture_output=True, text=True,
+                           timeout=300)
+        assert p.returncode == 0, p.stderr
+        return p.stderr.strip().splitlines()[-1]
+    assert loaded("report", tmp_path / "c.h5", "-o", tmp_path / "rep", "-q") == "False False"
+    assert loaded("report", tmp_path / "c.h5", PAPER, "-o", tmp_path / "rep2", "-q") == "True False"

@@ -10,7 +10,7 @@ import numpy as np
 import yaml
 from cliutil import assert_refused, run
 
-from ccmma_cli.objective import make_design
+from ccmma_cli.design import make_design
 from ccmma_cli.session import pool_sessions, read_session, write_session
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -9,8 +9,9 @@ from hypothesis import strategies as st
 
 from ccmma_cli import kinematics, reference
 from ccmma_cli.arm import PAPER_TABLE2, load_arm
+from ccmma_cli.design import Summary, make_design
 from ccmma_cli.errors import CalibrationError
-from ccmma_cli.objective import Objective, Summary, make_design
+from ccmma_cli.objective import Objective
 from ccmma_cli.simulate import NoiseModel, Placement, simulate_session
 
 RTOL = 1e-10

@@ -13,8 +13,8 @@ from cliutil import assert_refused, run
 
 from ccmma_cli import probe
 from ccmma_cli.arm import load_arm
+from ccmma_cli.design import make_design
 from ccmma_cli.kinematics import positions
-from ccmma_cli.objective import make_design
 from ccmma_cli.session import read_session, read_truth, write_session
 
 ROOT = Path(__file__).resolve().parent.parent

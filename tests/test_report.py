@@ -410,14 +410,27 @@ def test_label_recovery_equals_the_exact_cost_of_every_group(calibrated, monkeyp
     assert report._labels_from_arrays(b, bad, counts) is None
 
 
-def test_the_deviation_figure_drawn_in_a_child_is_the_same_file(calibrated, tmp_path, monkeypatch):
+def test_the_figures_drawn_in_a_child_are_the_same_files(calibrated, tmp_path, monkeypatch):
+    monkeypatch.setattr(report, "FORK_ABOVE", 10**12)                 # every figure in this process
     one = report.make_report(calibrated, tmp_path / "one")
-    monkeypatch.setattr(report, "FORK_ABOVE", 0)
+    monkeypatch.undo()
+    assert report.FORK_ABOVE < 10**6 and report.CHILD_FIGURES
+    drawn_by = {}
+    for name in report.FIGURES:                                         # which process drew what
+        real = getattr(report, {"identified_errors": "fig_identified"}.get(name, f"fig_{name}"))
+
+        def spy(figs, fit, real=real, name=name):
+            drawn_by[name] = os.getpid()
+            real(figs, fit)
+        monkeypatch.setattr(report, real.__name__, spy)
     two = report.make_report(calibrated, tmp_path / "two")
     assert [Path(p).name for p in two["figures"]] == [Path(p).name for p in one["figures"]]
     for p in one["figures"]:
         assert Path(p).read_bytes() == (tmp_path / "two" / Path(p).name).read_bytes(), p
-    # a child that fails: the parent draws the figure itself
+    # the parent drew its share itself; the child's were drawn elsewhere (the parent never ran them)
+    assert set(drawn_by) == set(report.FIGURES) - set(report.CHILD_FIGURES)
+    assert set(drawn_by.values()) == {os.getpid()}
+    # a child that fails: the parent draws its figures itself
     real, parent = report.fig_hole_deviations, os.getpid()
 
     def fails_in_child(figs, fit):
@@ -426,6 +439,6 @@ def test_the_deviation_figure_drawn_in_a_child_is_the_same_file(calibrated, tmp_
         real(figs, fit)
     monkeypatch.setattr(report, "fig_hole_deviations", fails_in_child)
     three = report.make_report(calibrated, tmp_path / "three")
-    assert (tmp_path / "three" / "hole_deviations.png").read_bytes() == (tmp_path / "one" /
-                                                                          "hole_deviations.png").read_bytes()
+    for p in one["figures"]:
+        assert (tmp_path / "three" / Path(p).name).read_bytes() == Path(p).read_bytes(), p
     assert len(three["figures"]) == len(one["figures"])
