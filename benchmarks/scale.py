@@ -3,7 +3,7 @@
 Sessions: `ccmma simulate --arm ccmma-4dof --errors paper --seed 21 --placement 700,-450,0,90
 --poses-per-hole N/10` (10 holes, one placement), made once into benchmarks/.scale-cache (the
 1,000,000-sample one is timed: the simulate target). For every N and for NUMBA_NUM_THREADS = 1
-and 2: `python -m ccmma_cli calibrate SESSION -o TMP/c -q --force` in a subprocess, wall time
+and 2 (alternating): `python -m ccmma_cli calibrate SESSION -o TMP/c -q --force` in a subprocess, wall time
 (median of the repeats) and peak RSS of that process (os.wait4's ru_maxrss: the base process
 included). Per phase: benchmarks/scale_probe.py once per N on two threads. At the largest N:
 `verify`, `measure` (CSV of every sample) and `report` of that calibration, timed the same way.
@@ -46,6 +46,14 @@ def _run(args, threads: int | None = None) -> tuple[float, int, int]:
     return wall, int(usage.ru_maxrss), proc.returncode
 
 
+def _floor(session: Path, tmp: Path, threads: int) -> float:
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", NUMBA_NUM_THREADS=str(threads))
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, str(HERE / "stack_floor_cli.py"), "run", str(session), str(tmp / "floor.yaml")],
+                   cwd=ROOT, env=env, stdout=subprocess.DEVNULL, check=True)
+    return time.perf_counter() - t0
+
+
 def _session(N: int) -> tuple[Path, float | None]:
     CACHE.mkdir(exist_ok=True)
     path = CACHE / f"scale-{N}.h5"
@@ -72,15 +80,25 @@ def run(quick: bool) -> dict:
     for N in Ns:
         path = CACHE / f"scale-{N}.h5"
         _run(["calibrate", path, "-o", tmp / "warm", "-q", "--force"])          # warm-up (numba cache)
-        row = {}
-        for threads in (1, 2):
-            walls, rss = [], []
-            for _ in range(repeats if N < 1_000_000 else max(1, repeats - 1)):
+        # one and two threads alternate, so that the VM's drift (10-40 % over minutes here) falls on
+        # both alike; the speed-up is also given per back-to-back pair
+        walls, rss = {1: [], 2: []}, {1: [], 2: []}
+        for _ in range(repeats):
+            for threads in (1, 2):
                 w, r, _ = _run(["calibrate", path, "-o", tmp / f"c{N}", "-q", "--force"], threads)
-                walls.append(w)
-                rss.append(r)
-            row[str(threads)] = {"wall_s": spread(walls), "peak_rss_kib": max(rss),
-                                 "load_1min": os.getloadavg()[0]}
+                walls[threads].append(w)
+                rss[threads].append(r)
+        row = {str(t): {"wall_s": spread(walls[t]), "peak_rss_kib": max(rss[t]), "load_1min": os.getloadavg()[0]}
+               for t in (1, 2)}
+        row["speedup_per_pair"] = spread(a / b for a, b in zip(walls[1], walls[2], strict=True))
+        if N == Ns[-1]:
+            # what no thread count changes: the same stack's bare CLI on this session (interpreter,
+            # imports, numba's set-up, reading the readings; benchmarks/stack_floor_cli.py)
+            floor = {1: [], 2: []}
+            for _ in range(repeats):
+                for threads in (1, 2):
+                    floor[threads].append(_floor(path, tmp, threads))
+            row["stack_floor_s"] = {str(t): spread(floor[t]) for t in (1, 2)}
         out["calibrate"][str(N)] = row
         env = dict(os.environ, OPENBLAS_NUM_THREADS="1", NUMBA_NUM_THREADS="2")
         probe = subprocess.run([sys.executable, "-m", "benchmarks.scale_probe", str(path)], cwd=ROOT, env=env,
@@ -132,7 +150,22 @@ def _targets(out: dict, quick: bool) -> dict:
         growth is not None and growth * 1.024 <= 0.4, "KiB/sample")
     w61 = wall(M, 1)
     sp = None if w6 is None or w61 is None else w61 / w6
-    add("two_threads", "two threads >= 1.6x faster than one at 10^6", sp, sp is not None and sp >= 1.6, "x")
+    add("two_threads", "two threads >= 1.6x faster than one at 10^6 (ratio of the median walls)", sp,
+        sp is not None and sp >= 1.6, "x")
+    if str(M) in cal:
+        t["two_threads"]["per_pair"] = cal[str(M)]["speedup_per_pair"]
+        f = cal[str(M)].get("stack_floor_s")
+        own = None if f is None else (w61 - f["1"]["median"]) / (w6 - f["2"]["median"])
+        add("two_threads_over_stack_floor", "proposed: two threads >= 1.6x faster than one at 10^6 on what ccmma "
+            "adds to the stack floor (calibrate wall - the bare CLI on the same stack, per thread count)", own,
+            own is not None and own >= 1.6, "x")
+        t["two_threads_over_stack_floor"]["proposed"] = True
+        t["two_threads_over_stack_floor"]["why"] = (
+            "the bare CLI on the same stack (interpreter, numba's set-up with scipy.linalg, scipy.optimize, h5py "
+            "reading the session) costs the same on any thread count and bounds the end-to-end ratio whatever "
+            "the kernels do")
+        if f is not None:
+            t["two_threads_over_stack_floor"]["stack_floor_share_of_two_thread_wall"] = f["2"]["median"] / w6
     sim = out["simulate_s"].get(str(M))
     add("simulate_1e6", "simulate of 10^6 samples <= 20 s", sim, sim is not None and sim <= 20, "s")
     for name in ("verify", "measure", "report"):
