@@ -1,8 +1,9 @@
 """Numba kernels. Flat C-contiguous float64/int64 arrays in, arrays out.
 
 Rules (see docs/DESIGN.md): no Python objects, no random numbers, no I/O, no BLAS (`@`/np.dot):
-the 3x4 algebra is written out. `parallel=True` only over the population; each iteration writes
-its own slot of preallocated scratch/output arrays. Every kernel has a twin in `reference.py`.
+the 3x4 algebra is written out. Parallel only over the outer loop (the population with
+`parallel=True`; pieces or samples on Python threads, `_on_threads`); each iteration writes its own
+slot of preallocated scratch/output arrays. Every kernel has a twin in `reference.py`.
 
 The chain is evaluated as p = M_1(q_1) C_1 M_2(q_2) C_2 ... M_J(q_J) C_J t, where
 C_j = Rz(theta_j) Tz(d_j) Tx(l_j) Rx(alpha_j) Ry(beta_j) holds the actual (nominal + error)
@@ -20,6 +21,9 @@ plain one: a session without temperatures is computed by exactly the arithmetic 
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -42,6 +46,46 @@ REVOLUTE = 1
 # docs/DESIGN.md, "Threads"; tests/test_determinism.py). The checks left compare rows of one
 # array, whose distances are fixed by its shape.
 OBJECTIVE_FASTMATH = {"contract", "reassoc"}
+
+# The kernels over pieces and over samples (Jacobian, statistics, sin/cos of the readings) are
+# parallel on Python threads, each running one sequential `nogil` kernel over a contiguous range
+# of items, instead of numba's `parallel=True`: a prange body is compiled several times over (the
+# function's typing, then the gufunc's, and LLVM optimizes and emits its code again in each of the
+# four libraries numba links for a parallel launch), which made these kernels 12 of the 18.6 s
+# that the first run after install compiled; a sequential kernel is compiled once. The thread
+# launch (~0.2 ms) is nothing at the sizes where threads are used (below the *_THREAD_SAMPLES
+# one call runs in the calling thread). Every item writes its own slots, so the results do not depend on the number of
+# threads or the split. The objective kernel keeps `parallel=True`: it is launched once per
+# generation (~0.1 ms at P = 30), and its parfor's noalias arguments matter (comment above).
+JACOBIAN_THREAD_SAMPLES = 8192      # ~1.7 us per sample and thread: threads pay from a few 1,000 on
+POSITIONS_THREAD_SAMPLES = 100_000  # ~25 ns per sample
+TRIG_THREAD_SAMPLES = 100_000       # ~70 ns per sample (6 joints)
+
+
+def _on_threads(kernel, args, start, min_samples, split_items=True):
+    """kernel(*args, i0, i1) over items 0 .. n-1 in contiguous ranges, one per numba thread
+    (`numba.get_num_threads()`), of about equal work, or in one call in this thread below
+    `min_samples`. start (n + 1,) nondecreasing: item i is samples start[i] .. start[i+1]-1.
+    split_items=False: the items are the samples start[0] .. start[-1]-1 themselves."""
+    n = start.shape[0] - 1
+    total = int(start[-1] - start[0])
+    T = min(numba.get_num_threads(), n if split_items else total)
+    if T <= 1 or total < min_samples:
+        if split_items:
+            kernel(*args, 0, n)
+        else:
+            kernel(*args, int(start[0]), int(start[-1]))
+        return
+    cuts = int(start[0]) + (total * np.arange(T + 1)) // T
+    if split_items:    # the first item that starts at or after each cut
+        cuts = np.searchsorted(start[:-1], cuts)
+        cuts[-1] = n
+    bounds = [(int(cuts[t]), int(cuts[t + 1])) for t in range(T)]
+    with ThreadPoolExecutor(T - 1) as pool:
+        done = [pool.submit(kernel, *args, i0, i1) for i0, i1 in bounds[1:]]
+        kernel(*args, *bounds[0])
+        for d in done:
+            d.result()   # re-raises a thread's exception here
 
 
 @njit(cache=True)
@@ -176,7 +220,9 @@ def objective_population(trig_t, jtype, nominal, errors, tool, lscale, lon, grou
     J = jtype.shape[0]
     B = block.shape[2]
     for i in prange(P):
-        _joint_constants_at(nominal, errors, i, consts)
+        # np.uint64: the prange index is int64 when numba types the function and uint64 in the
+        # gufunc it makes of the body; without the cast this was compiled for both (0.3-0.6 s)
+        _joint_constants_at(nominal, errors, np.uint64(i), consts)
         F = 0.0
         for g in range(G):
             s0 = group_start[g]
@@ -619,55 +665,38 @@ def ik_first_solution(targets, q0, jtype, C, tool, scale, step, lo, hi, wrap, ma
                 out_q[m, j] = np.nan
 
 
-@njit(cache=True, parallel=True)
-def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, lscale, lon, piece_start, piece_group, group_start,
-                   n_nuis, with_resid, block, out_R, out_sum, out_origin, out_move):
-    """One pass per piece: the R factor of the rows [1_x 1_y 1_z | omega x (p_r - o) (n_nuis) |
-    d p_r / d E_k (nc) | p_r - o (with_resid)], three rows per sample (x, y, z), o the base
-    position of the group's first sample. The three indicator columns centre every other column
-    per group and coordinate inside the QR: the trailing block of the group's R (after merging
-    its pieces) is the R factor of the centred rows, i.e. of [omega x e_r | d e_r / d E_k | e_r]
-    with e_r = p_r - c_g (`qr_reduce_groups`).
-
-    The derivatives are analytic: E_k changes the constants C_j of one joint j = col_joint[k]
-    only, so d p / d E_k = rot(G_j) (dC_j/dE_k X_j) with the head G_j = T_1 .. T_(j-1) M_j and
-    the tail X_j = C_(j+1) M_(j+1) .. t, computed once per sample; dconsts[k] (12,) is
-    dC_j/dE_k (`constant_derivatives`). With length factors (lscale/lon, module docstring) the
-    translations of C_j and dC_j/dE_k are scaled by joint j's factor of the sample, the tool by
-    its own: E is the error table at the reference temperature.
-
-    consts (1, J, 12) the base constants; out_R (NP, c3, c3), c3 = 3 + n_nuis + nc + with_resid;
-    out_sum (NP, 1 + nc, 3): sums of p - o and of d p / d E_k; out_origin (NP, 3) o;
-    out_move (NP, nc) sums of |d p / d E_k|^2."""
-    NP = piece_start.shape[0] - 1
+@njit(cache=True, nogil=True)
+def _jacobian_pieces(trig_t, jtype, C0, col_joint, dconsts, tool, lscale, lon, piece_start, piece_group, group_start,
+                     n_nuis, with_resid, B, out_R, out_sum, out_origin, out_move, p0, p1):
+    """Pieces p0 .. p1-1 of `piece_jacobian`, one after the other (on one of its threads)."""
     nc = dconsts.shape[0]
     J = jtype.shape[0]
-    B = block.shape[0]
-    c3 = 3 + n_nuis + nc + with_resid
-    C0 = consts[0]
-    for p in prange(NP):
+    c3 = out_R.shape[1]
+    one = min(1, B)   # not the literal 1: `_chain_block` is then the one build positions_pieces uses
+    for p in range(p0, p1):
+        R = out_R[p]
+        sm = out_sum[p]
+        mv = out_move[p]
+        origin = out_origin[p]
+        s0 = piece_start[p]
+        s1 = piece_start[p + 1]
+        first = group_start[piece_group[p]]
         X = np.empty((J, 3, B))       # X[j]: the point C_j acts on (tail after joint j)
         G = np.empty((J, 12, B))      # G[j]: head up to and including M_j (R row-major, t)
         px = np.empty(B)
         py = np.empty(B)
         pz = np.empty(B)
         Wt = np.empty((c3, 3 * B))
-        R = out_R[p]
         R[:, :] = 0.0
-        sm = out_sum[p]
         sm[:, :] = 0.0
-        mv = out_move[p]
         mv[:] = 0.0
-        g = piece_group[p]
-        _chain_block(trig_t, jtype, C0, tool, lscale, lon, group_start[g], 1, px, py, pz)
+        _chain_block(trig_t, jtype, C0, tool, lscale, lon, first, one, px, py, pz)
         ox = px[0]
         oy = py[0]
         oz = pz[0]
-        out_origin[p, 0] = ox
-        out_origin[p, 1] = oy
-        out_origin[p, 2] = oz
-        s0 = piece_start[p]
-        s1 = piece_start[p + 1]
+        origin[0] = ox
+        origin[1] = oy
+        origin[2] = oz
         for b in range(s0, s1, B):
             nb = min(B, s1 - b)
             # tails, joint J-1 down to 0: the base chain of `_chain_block`, keeping X_j
@@ -828,6 +857,31 @@ def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, lscale, lon,
             qr_merge(R, Wt, 3 * nb)
 
 
+def piece_jacobian(trig_t, jtype, consts, col_joint, dconsts, tool, lscale, lon, piece_start, piece_group, group_start,
+                   n_nuis, with_resid, block, out_R, out_sum, out_origin, out_move):
+    """One pass per piece: the R factor of the rows [1_x 1_y 1_z | omega x (p_r - o) (n_nuis) |
+    d p_r / d E_k (nc) | p_r - o (with_resid)], three rows per sample (x, y, z), o the base
+    position of the group's first sample. The three indicator columns centre every other column
+    per group and coordinate inside the QR: the trailing block of the group's R (after merging
+    its pieces) is the R factor of the centred rows, i.e. of [omega x e_r | d e_r / d E_k | e_r]
+    with e_r = p_r - c_g (`qr_reduce_groups`).
+
+    The derivatives are analytic: E_k changes the constants C_j of one joint j = col_joint[k]
+    only, so d p / d E_k = rot(G_j) (dC_j/dE_k X_j) with the head G_j = T_1 .. T_(j-1) M_j and
+    the tail X_j = C_(j+1) M_(j+1) .. t, computed once per sample; dconsts[k] (12,) is
+    dC_j/dE_k (`constant_derivatives`). With length factors (lscale/lon, module docstring) the
+    translations of C_j and dC_j/dE_k are scaled by joint j's factor of the sample, the tool by
+    its own: E is the error table at the reference temperature.
+
+    consts (1, J, 12) the base constants; out_R (NP, c3, c3), c3 = 3 + n_nuis + nc + with_resid;
+    out_sum (NP, 1 + nc, 3): sums of p - o and of d p / d E_k; out_origin (NP, 3) o;
+    out_move (NP, nc) sums of |d p / d E_k|^2. Parallel over pieces on Python threads
+    (`_on_threads`)."""
+    _on_threads(_jacobian_pieces, (trig_t, jtype, consts[0], col_joint, dconsts, tool, lscale, lon, piece_start,
+                                   piece_group, group_start, n_nuis, with_resid, block.shape[0], out_R, out_sum,
+                                   out_origin, out_move), piece_start, JACOBIAN_THREAD_SAMPLES)
+
+
 @njit(cache=True)
 def qr_reduce_groups(piece_R, piece_group, group_owner, n_lead, out):
     """Merge the pieces' R factors group by group (piece order), drop each group's first n_lead
@@ -855,14 +909,19 @@ def qr_reduce_groups(piece_R, piece_group, group_owner, n_lead, out):
             qr_merge(out[group_owner[piece_group[p]]], Wc, c)
 
 
-@njit(cache=True, parallel=True)
 def positions_pieces(trig_t, jtype, C, tool, lscale, lon, piece_start, order, block, out, out_sum):
-    """Probe positions for one individual's constants C (J, 12), piece by piece in parallel:
-    sorted sample n goes to row order[n] of out (N, 3) (the original order); out_sum (NP, 3)
-    the sums of the piece's positions (each piece writes its own rows and slot)."""
-    NP = piece_start.shape[0] - 1
-    B = block.shape[0]
-    for p in prange(NP):
+    """Probe positions for one individual's constants C (J, 12), piece by piece in parallel
+    (Python threads, `_on_threads`): sorted sample n goes to row order[n] of out (N, 3) (the
+    original order); out_sum (NP, 3) the sums of the piece's positions (each piece writes its own
+    rows and slot)."""
+    _on_threads(_positions_pieces, (trig_t, jtype, C, tool, lscale, lon, piece_start, order, block.shape[0], out,
+                                    out_sum), piece_start, POSITIONS_THREAD_SAMPLES)
+
+
+@njit(cache=True, nogil=True)
+def _positions_pieces(trig_t, jtype, C, tool, lscale, lon, piece_start, order, B, out, out_sum, p0, p1):
+    """Pieces p0 .. p1-1 of `positions_pieces` (on one of its threads)."""
+    for p in range(p0, p1):
         xs = np.empty(B)
         ys = np.empty(B)
         zs = np.empty(B)
@@ -885,12 +944,13 @@ def positions_pieces(trig_t, jtype, C, tool, lscale, lon, piece_start, order, bl
         out_sum[p, 2] = sz
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def position_errors(pos, order, piece_start, piece_group, cents, out):
     """|p_r - c_g| for every sample: pos (N, 3) and out (N,) in the original order, order (N,)
-    the sorted-to-original map, cents (G, 3); parallel over pieces (own rows only)."""
+    the sorted-to-original map, cents (G, 3). Sequential: 9 ms at 10^6 samples on one thread,
+    less than a parallel kernel's compile costs in the first run."""
     NP = piece_start.shape[0] - 1
-    for p in prange(NP):
+    for p in range(NP):
         g = piece_group[p]
         cx = cents[g, 0]
         cy = cents[g, 1]
@@ -903,20 +963,26 @@ def position_errors(pos, order, piece_start, piece_group, cents, out):
             out[r] = np.sqrt(dx * dx + dy * dy + dz * dz)
 
 
-@njit(cache=True, parallel=True)
 def trig_joint_major(readings, order, jtype, out):
     """readings (N, J) mm / rad, order (N,) -> out (J, 2, N): (cos q, sin q) of revolute
-    columns, (q, 0) of prismatic ones, of sample order[n] in slot n."""
+    columns, (q, 0) of prismatic ones, of sample order[n] in slot n. Parallel over slices of
+    the samples on Python threads (`_on_threads`)."""
     N = order.shape[0]
+    _on_threads(_trig_joint_major, (readings, order, jtype, out), np.array([0, N], dtype=np.int64),
+                TRIG_THREAD_SAMPLES, split_items=False)
+
+
+@njit(cache=True, nogil=True)
+def _trig_joint_major(readings, order, jtype, out, n0, n1):
+    """Slots n0 .. n1-1 of `trig_joint_major` (on one of its threads)."""
     J = jtype.shape[0]
-    for c in prange((N + 4095) // 4096):
-        for n in range(4096 * c, min(N, 4096 * c + 4096)):
-            r = order[n]
-            for j in range(J):
-                q = readings[r, j]
-                if jtype[j] == REVOLUTE:
-                    out[j, 0, n] = np.cos(q)
-                    out[j, 1, n] = np.sin(q)
-                else:
-                    out[j, 0, n] = q
-                    out[j, 1, n] = 0.0
+    for n in range(n0, n1):
+        r = order[n]
+        for j in range(J):
+            q = readings[r, j]
+            if jtype[j] == REVOLUTE:
+                out[j, 0, n] = np.cos(q)
+                out[j, 1, n] = np.sin(q)
+            else:
+                out[j, 0, n] = q
+                out[j, 1, n] = 0.0
