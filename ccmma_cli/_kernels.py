@@ -30,12 +30,15 @@ from numba import njit, prange
 PRISMATIC = 0
 REVOLUTE = 1
 
-# The objective kernel lets LLVM fuse multiply-adds ('contract') and reorder the sums over a
-# block's samples ('reassoc', so that those reductions vectorize): 7.6 -> 5.6-5.9 ns per probe
-# position on one thread; F moves by at most 2e-12 relative from the strict IEEE order (near
-# the optimum, where F is smallest; 3e-14 on random populations). Not the rest
-# of fastmath: 'nnan'/'ninf' would let LLVM assume away the NaN a bad input must propagate, and
-# 'afn' would approximate sin/cos. Each individual is still computed by one thread with one
+# The objective kernel lets LLVM reorder the sums over a block's samples ('reassoc', so that
+# those reductions vectorize): 7.6 -> 5.6-5.9 ns per probe position on one thread; F moves by at
+# most 2e-12 relative from the strict IEEE order (near the optimum, where F is smallest; 3e-14 on
+# random populations). Not fused multiply-adds ('contract', worth ~5 % more): LLVM forms them
+# differently in the parallel body's own library, which runs in the process that compiled the
+# kernel, and in the linked library the cache stores, so the first run after install reported F
+# 1e-13 relative away from every later run (tests/test_compile.py). Not the rest of fastmath:
+# 'nnan'/'ninf' would let LLVM assume away the NaN a bad input must propagate, and 'afn' would
+# approximate sin/cos. Each individual is still computed by one thread with one
 # instruction sequence, so the result does not depend on the thread count.
 # With these flags the vector loops and their scalar fall-backs round differently, so the choice
 # between them must not depend on where numpy put the arrays: the kernel's parallel body takes no
@@ -45,7 +48,7 @@ REVOLUTE = 1
 # `trig_t` failed them and F changed by up to 5e-13 relative between identical runs:
 # docs/DESIGN.md, "Threads"; tests/test_determinism.py). The checks left compare rows of one
 # array, whose distances are fixed by its shape.
-OBJECTIVE_FASTMATH = {"contract", "reassoc"}
+OBJECTIVE_FASTMATH = {"reassoc"}
 
 # The kernels over pieces and over samples (Jacobian, statistics, sin/cos of the readings) are
 # parallel on Python threads, each running one sequential `nogil` kernel over a contiguous range

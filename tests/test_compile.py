@@ -99,16 +99,17 @@ from ccmma_cli.session import read_session
 s = read_session(%r)
 obj = Objective.from_session(load_arm(s.arm_name), s)
 P = obj.n_params
-obj.evaluate(np.zeros((3, P)))
+F = obj.evaluate(1e-3 * np.random.default_rng(5).standard_normal((40, P)))
 obj.jacobian_summary(np.zeros(P), np.arange(P), np.full(P, 1e-3))
 obj.stats(np.zeros(P))
 names = ("_joint_constants_at", "objective_population", "_chain_block", "_jacobian_pieces", "_positions_pieces",
          "position_errors", "_trig_joint_major", "qr_merge")
 print(json.dumps({n: len(getattr(_kernels, n).signatures) for n in names}))
+print(F.tobytes().hex())
 """
 
 
-def test_one_build_per_kernel(tmp_path):
+def test_one_build_per_kernel_and_the_same_results_from_the_cache(tmp_path):
     """Each kernel of a calibration's calls is compiled for one signature: a second build (the
     prange index's int64 and uint64, a literal argument) costs its compile time again in the
     first run after install. A fresh process with an empty numba cache (from the cache, the
@@ -117,5 +118,11 @@ def test_one_build_per_kernel(tmp_path):
     r = subprocess.run([sys.executable, "-c", _ONE_BUILD % str(SAMPLES / "paper-table2.h5")], env=env,
                        capture_output=True, text=True, timeout=600, cwd=SAMPLES.parent)
     assert r.returncode == 0, r.stderr[-2000:]
-    builds = json.loads(r.stdout.strip().splitlines()[-1])
+    builds = json.loads(r.stdout.strip().splitlines()[-2])
     assert builds == {n: 1 for n in builds}
+    # the same F from the kernels this process compiled and from those a later process loads
+    # from the cache it wrote (the objective's fastmath flags: _kernels.OBJECTIVE_FASTMATH)
+    again = subprocess.run([sys.executable, "-c", _ONE_BUILD % str(SAMPLES / "paper-table2.h5")], env=env,
+                           capture_output=True, text=True, timeout=600, cwd=SAMPLES.parent)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert again.stdout.strip().splitlines()[-1] == r.stdout.strip().splitlines()[-1]
