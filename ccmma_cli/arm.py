@@ -340,11 +340,23 @@ _StrictLoader.add_implicit_resolver(
     list("-+0123456789."))
 
 
-if getattr(yaml, "__with_libyaml__", False):
+def _libyaml_limits_nesting() -> bool:
+    """libyaml >= 0.2.6 refuses documents nested more than 1,000 deep; an older one (a PyYAML
+    built against a system libyaml) builds their nodes by C recursion, which a hostile file
+    could overflow: that build keeps the pure-Python parser, whose recursion Python catches."""
+    try:
+        from yaml import _yaml
+        return tuple(_yaml.get_version()) >= (0, 2, 6)
+    except (ImportError, AttributeError, TypeError, ValueError):
+        return False
+
+
+if getattr(yaml, "__with_libyaml__", False) and _libyaml_limits_nesting():
     class _StrictCLoader(yaml.cyaml.CParser, yaml.constructor.SafeConstructor, yaml.resolver.Resolver):
-        """The same rules on libyaml's parser (yaml.CSafeLoader's bases): 10-20x faster, which
-        matters for the calibration YAML that `--force` reads back before replacing it (~0.08 s
-        each with the pure-Python parser). libyaml refuses deep nesting itself."""
+        """The same rules on libyaml's parser (yaml.CSafeLoader's bases): 6-10x faster, which
+        matters for the calibration YAML that `--force` reads back before replacing it (0.045 s
+        each with the pure-Python parser). libyaml refuses deep nesting itself. It also accepts a
+        tab between tokens (`a:\t1`), which the pure-Python parser refuses."""
 
         def __init__(self, stream):
             yaml.cyaml.CParser.__init__(self, stream)
@@ -360,7 +372,12 @@ else:                                   # a PyYAML built without libyaml
 
 def parse_yaml(text: str):
     """Safe-load YAML text with the strict rules of every ccmma reader (see _StrictLoader)."""
-    return yaml.load(text, Loader=_LOADER)  # noqa: S506 - SafeLoader's constructor and resolver
+    try:
+        return yaml.load(text, Loader=_LOADER)  # noqa: S506 - SafeLoader's constructor and resolver
+    except UnicodeEncodeError:
+        # libyaml takes UTF-8 bytes: text with a lone surrogate (a damaged attribute that h5py
+        # decoded with surrogateescape) cannot be encoded; the Python reader names the character
+        return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
 
 
 def load_yaml(path: Path, error=ConfigError):

@@ -13,9 +13,9 @@ def unique_ints(values, return_inverse: bool = False, return_counts: bool = Fals
     if v.size == 0 or v.dtype.kind not in "iu":
         return np.unique(v, return_inverse=return_inverse, return_counts=return_counts)
     lo, hi = int(v.min()), int(v.max())
-    if hi - lo > max(v.size, 1 << 16):
+    if hi - lo > max(v.size, 1 << 16) or hi > np.iinfo(np.int64).max:
         return np.unique(v, return_inverse=return_inverse, return_counts=return_counts)
-    shifted = (v - lo).astype(np.intp)
+    shifted = v.astype(np.int64) - lo          # in int64: int8 - (-128) would wrap in int8
     counts = np.bincount(shifted)
     present = counts > 0
     out = [(np.flatnonzero(present) + lo).astype(v.dtype)]

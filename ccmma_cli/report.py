@@ -21,7 +21,9 @@ import datetime as _dt
 import html
 import os
 import shutil
+import sys
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
@@ -56,7 +58,7 @@ AFTER = "#1f5fa8"       # blue: the calibrated arm
 
 LABEL_BLOCK = 65536     # samples per block of the label recovery
 SCATTER_CAP = 50_000    # samples the deviation scatter draws at most (plus every hole's extremes)
-SCATTER_EXTREMES = 25   # the largest deviations of every hole, always drawn
+SCATTER_EXTREMES = 25   # the largest deviations of every hole in x-y and in z, always drawn
 
 
 class ReportError(CcmmaError):
@@ -422,18 +424,21 @@ def fig_position_errors(figs: _Figures, fit: Fitted) -> None:
 def shown_samples(design: Design, dev: np.ndarray, cap: int, extremes: int) -> list[np.ndarray]:
     """Per group, the samples the deviation scatter draws (original indices, recording order):
     all of them up to `cap` samples in total; beyond, every group's share of `cap` evenly
-    spread over its recording order (drift stays visible) plus its `extremes` largest |dev|
-    (the envelope, which is what a scatter of 10^6 overdrawn points shows, stays exact)."""
+    spread over its recording order (drift stays visible) plus, for each of the two panels,
+    its `extremes` largest deviations: in x-y (distance from the centroid) and in z (|dz|), so
+    that the outermost points of both panels, what a scatter of 10^6 overdrawn markers shows,
+    are drawn."""
     n = dev.shape[0]
     out = []
     for g in range(design.n_groups):
         idx = np.sort(design.order[design.group_start[g]:design.group_start[g + 1]])
         if n > cap and idx.size > extremes:
             m = max(1, (cap * idx.size) // n)
-            spread = idx[(np.arange(m) * idx.size) // m]
-            size = np.einsum("ij,ij->i", dev[idx], dev[idx])
-            far = idx[np.argpartition(size, idx.size - extremes)[idx.size - extremes:]]
-            idx = np.union1d(spread, far)
+            keep = [idx[(np.arange(m) * idx.size) // m]]
+            d = dev[idx]
+            for size in (d[:, 0] ** 2 + d[:, 1] ** 2, np.abs(d[:, 2])):
+                keep.append(idx[np.argpartition(size, idx.size - extremes)[idx.size - extremes:]])
+            idx = np.unique(np.concatenate(keep))
         out.append(idx)
     return out
 
@@ -473,7 +478,7 @@ def fig_hole_deviations(figs: _Figures, fit: Fitted) -> None:
     n_shown = sum(m.size for m in shown)
     fig.suptitle("Deviation of each sample from its hole's centroid, after calibration" + (
         f"\n({n_shown:,} of {dev.shape[0]:,} samples drawn: each hole's share in recording order and its "
-        f"{SCATTER_EXTREMES} largest)" if n_shown < dev.shape[0] else ""), fontsize=10.5)
+        f"{SCATTER_EXTREMES} largest in x-y and in z)" if n_shown < dev.shape[0] else ""), fontsize=10.5)
     figs.save(fig, "hole_deviations")
 
 
@@ -834,13 +839,21 @@ def _draw(figs: _Figures, fit: Fitted, keys) -> None:
         draw[key](figs, fit)
 
 
+CHILD_TIMEOUT_S = 300.0  # a child still drawing after this is killed and its figures drawn here
+
+
 def _fork(draw) -> int | None:
-    """Run draw() in a forked child (POSIX; None elsewhere): matplotlib is single-threaded
-    Python, so the figures are drawn by two processes, the parent's meanwhile. The child writes
-    only its own PNGs and leaves by os._exit (no atexit, no buffered output)."""
-    if not hasattr(os, "fork"):
+    """Run draw() in a forked child (Linux; None elsewhere, or when the fork fails): matplotlib is
+    single-threaded Python, so the figures are drawn by two processes, the parent's meanwhile.
+    The child writes only its own PNGs and leaves by os._exit (no atexit, no buffered output).
+    Linux only: the parent may hold idle OpenBLAS/OpenMP thread pools, harmless for a child that
+    runs none of them under glibc, but macOS's system libraries do not support fork after threads."""
+    if not sys.platform.startswith("linux"):
         return None
-    pid = os.fork()
+    try:
+        pid = os.fork()
+    except OSError:                  # EAGAIN/ENOMEM: this process draws every figure itself
+        return None
     if pid == 0:                     # the child
         code = 1
         try:
@@ -852,14 +865,24 @@ def _fork(draw) -> int | None:
 
 
 def _reap(pid: int | None, kill: bool = False) -> bool:
-    """Wait for the child; True when it drew its figure."""
+    """Wait for the child (killed first with `kill`, or after CHILD_TIMEOUT_S); True when it
+    drew its figures."""
     if pid is None:
         return False
-    if kill:
-        with contextlib.suppress(OSError):
-            os.kill(pid, 9)
-    _, status = os.waitpid(pid, 0)
-    return os.waitstatus_to_exitcode(status) == 0
+    deadline = time.monotonic() + CHILD_TIMEOUT_S
+    while not kill:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            return os.waitstatus_to_exitcode(status) == 0
+        if time.monotonic() > deadline:
+            kill = True
+        else:
+            time.sleep(0.005)
+    with contextlib.suppress(OSError):
+        os.kill(pid, 9)
+    os.waitpid(pid, 0)
+    return False
+
 
 def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessions: list | None = None,
                 allow_implausible: bool = False, spec: str | os.PathLike | None = None) -> dict:
@@ -917,13 +940,14 @@ def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessio
             try:
                 tables = fitted_tables(fit)
                 _draw(figs, fit, [k for k in FIGURES if child is None or k not in CHILD_FIGURES])
+                drawn = _reap(child) if child is not None else True
+                child = None
             except BaseException:
                 _reap(child, kill=True)
                 raise
-            if child is not None:
-                if not _reap(child):
-                    _draw(figs, fit, CHILD_FIGURES)    # the child failed: here, where an error is reported
-                figs.written = [tmp / name for name in FIGURES.values()]
+            if not drawn:
+                _draw(figs, fit, CHILD_FIGURES)        # the child failed: here, where an error is reported
+            figs.written = [tmp / name for name in FIGURES.values()]
         (tmp / "index.html").write_text(render_html(fit, tables, reports, calibration_h5, acceptance),
                                         encoding="utf-8")
         saved = {"fitted": tables, "sessions": reports, **({"acceptance": plain(acceptance)} if acceptance else {})}

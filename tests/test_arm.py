@@ -264,6 +264,8 @@ def test_libyaml_reader_reads_what_the_python_reader_reads():
     """parse_yaml uses libyaml's parser with the same constructor and resolvers when PyYAML has
     it; both must give the same documents (and 1e-5 a float, YAML 1.2's reading)."""
     from ccmma_cli import arm as arm_module
+    if yaml.__with_libyaml__ and arm_module._libyaml_limits_nesting():   # the wheels' libyaml 0.2.6
+        assert arm_module._LOADER is arm_module._StrictCLoader
     texts = _every_yaml_text()
     assert len(texts) > 8
     for text in texts:
@@ -279,3 +281,12 @@ def test_a_key_given_twice_is_refused_by_both_readers(text, where):
     for loader in {arm_module._LOADER, arm_module._StrictLoader}:
         with pytest.raises(yaml.constructor.ConstructorError, match=f"given twice \\({where}\\)"):
             yaml.load(text, Loader=loader)  # noqa: S506
+
+
+def test_text_that_is_not_utf8_is_a_clean_error():
+    """A damaged attribute that h5py decoded with surrogateescape: libyaml cannot take it, the
+    reader still refuses it as invalid YAML naming the file."""
+    from ccmma_cli.arm import parse_yaml_text
+    with pytest.raises(ConfigError, match="not valid YAML") as info:
+        parse_yaml_text("a: \udcff\udcfe\n", "damaged.yaml")
+    assert "damaged.yaml" in str(info.value)

@@ -442,3 +442,53 @@ def test_the_figures_drawn_in_a_child_are_the_same_files(calibrated, tmp_path, m
     for p in one["figures"]:
         assert (tmp_path / "three" / Path(p).name).read_bytes() == Path(p).read_bytes(), p
     assert len(three["figures"]) == len(one["figures"])
+
+
+def test_the_capped_scatter_keeps_every_hole_share_and_both_panels_extremes():
+    from ccmma_cli.design import make_design
+    rng = np.random.default_rng(11)
+    n, cap, k = 60_000, 5_000, 25
+    hole = rng.integers(0, 4, n)
+    hole[:10] = 4                                      # a small hole: drawn whole
+    design = make_design(hole, np.zeros(n, dtype=np.int64), np.c_[np.arange(5) * 100.0, np.zeros((5, 2))])
+    dev = rng.standard_normal((n, 3)) * [1.0, 1.0, 5.0]   # z wider than x-y: its extremes are not x-y's
+    shown = report.shown_samples(design, dev, cap, k)
+    total = sum(m.size for m in shown)
+    assert cap <= total <= cap + design.n_groups * (2 * k + 1)
+    for g, m in enumerate(shown):
+        idx = design.order[design.group_start[g]:design.group_start[g + 1]]
+        assert np.all(np.diff(m) > 0) and np.isin(m, idx).all()     # recording order, the hole's own
+        if idx.size <= k:
+            assert m.size == idx.size
+            continue
+        assert m.size >= cap * idx.size // n
+        xy = np.hypot(dev[:, 0], dev[:, 1])
+        assert xy[m].max() == xy[idx].max() and np.abs(dev[m, 2]).max() == np.abs(dev[idx, 2]).max()
+        assert np.sort(xy[m])[-k:].tolist() == np.sort(xy[idx])[-k:].tolist()
+    # at or below the cap every sample is drawn
+    small = make_design(hole[:cap], np.zeros(cap, dtype=np.int64), np.c_[np.arange(5) * 100.0, np.zeros((5, 2))])
+    assert sum(m.size for m in report.shown_samples(small, dev[:cap], cap, k)) == cap
+
+
+def test_a_failed_fork_or_a_hung_child_leaves_the_parent_drawing(calibrated, tmp_path, monkeypatch):
+    one = report.make_report(calibrated, tmp_path / "one")
+
+    def no_fork():
+        raise BlockingIOError(11, "Resource temporarily unavailable")
+    with monkeypatch.context() as m:
+        m.setattr(os, "fork", no_fork)
+        two = report.make_report(calibrated, tmp_path / "two")
+    real, parent = report.fig_convergence, os.getpid()
+
+    def hangs_in_child(figs, fit):
+        if os.getpid() != parent:
+            import time
+            time.sleep(120)
+        real(figs, fit)
+    monkeypatch.setattr(report, "fig_convergence", hangs_in_child)
+    monkeypatch.setattr(report, "CHILD_TIMEOUT_S", 1.0)
+    three = report.make_report(calibrated, tmp_path / "three")
+    for r, name in ((two, "two"), (three, "three")):
+        assert [Path(p).name for p in r["figures"]] == [Path(p).name for p in one["figures"]]
+        for p in one["figures"]:
+            assert (tmp_path / name / Path(p).name).read_bytes() == Path(p).read_bytes(), (name, p)
