@@ -827,7 +827,7 @@ def render_html(fit: Fitted, tables: dict, session_reports: list[dict], calibrat
 FORK_ABOVE = 0          # samples above which figures are drawn in two processes (0: always)
 # drawn by the child: about half of the drawing time (each figure is 0.3-0.7 s of matplotlib
 # whatever the session's size; the deviation scatter is capped at SCATTER_CAP samples)
-CHILD_FIGURES = ("hole_deviations", "convergence", "identified_errors")
+CHILD_FIGURES = ("hole_deviations", "length_errors", "identified_errors")
 
 
 def _draw(figs: _Figures, fit: Fitted, keys) -> None:
