@@ -28,13 +28,14 @@ QUICK_N = (1_000, 10_000, 100_000)
 SIM_ARGS = ["--arm", "ccmma-4dof", "--errors", "paper", "--seed", "21", "--placement", "700,-450,0,90"]
 
 
-def _run(args, threads: int | None = None) -> tuple[float, int, int]:
-    """(wall s, peak RSS KiB, exit code) of `python -m ccmma_cli ARGS` in a subprocess."""
+def _run(args, threads: int | None = None, program=("-m", "ccmma_cli")) -> tuple[float, int, int]:
+    """(wall s, peak RSS KiB, exit code) of `python PROGRAM ARGS` (default `-m ccmma_cli`) in a
+    subprocess."""
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     if threads is not None:
         env["NUMBA_NUM_THREADS"] = str(threads)
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "ccmma_cli", *map(str, args)], cwd=ROOT, env=env,
+    proc = subprocess.Popen([sys.executable, *map(str, program), *map(str, args)], cwd=ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
@@ -44,14 +45,6 @@ def _run(args, threads: int | None = None) -> tuple[float, int, int]:
     if proc.returncode not in (0, 1):
         raise RuntimeError(f"ccmma {' '.join(map(str, args))} failed ({proc.returncode}): {err[-2000:]}")
     return wall, int(usage.ru_maxrss), proc.returncode
-
-
-def _floor(session: Path, tmp: Path, threads: int) -> float:
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", NUMBA_NUM_THREADS=str(threads))
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, str(HERE / "stack_floor_cli.py"), "run", str(session), str(tmp / "floor.yaml")],
-                   cwd=ROOT, env=env, stdout=subprocess.DEVNULL, check=True)
-    return time.perf_counter() - t0
 
 
 def _session(N: int) -> tuple[Path, float | None]:
@@ -97,7 +90,8 @@ def run(quick: bool) -> dict:
             floor = {1: [], 2: []}
             for _ in range(repeats):
                 for threads in (1, 2):
-                    floor[threads].append(_floor(path, tmp, threads))
+                    floor[threads].append(_run(["run", path, tmp / "floor.yaml"], threads,
+                                               program=[HERE / "stack_floor_cli.py"])[0])
             row["stack_floor_s"] = {str(t): spread(floor[t]) for t in (1, 2)}
         out["calibrate"][str(N)] = row
         env = dict(os.environ, OPENBLAS_NUM_THREADS="1", NUMBA_NUM_THREADS="2")
