@@ -5,7 +5,9 @@ Sessions: `ccmma simulate --arm ccmma-4dof --errors paper --seed 21 --placement 
 1,000,000-sample one is timed: the simulate target). For every N and for NUMBA_NUM_THREADS = 1
 and 2 (alternating): `python -m ccmma_cli calibrate SESSION -o TMP/c -q --force` in a subprocess, wall time
 (median of the repeats) and peak RSS of that process (os.wait4's ru_maxrss: the base process
-included). Per phase: benchmarks/scale_probe.py once per N on two threads. At the largest N:
+included). At the largest N five pairs instead of three, each with `cores_free()` measured
+just before and after it (the VM here withholds the second core for minutes at a time). Per
+phase: benchmarks/scale_probe.py once per N on two threads. At the largest N:
 `verify`, `measure` (CSV of every sample) and `report` of that calibration, timed the same way.
 --quick: N up to 100,000 and one repeat; the targets at 10^6 are then reported as not measured.
 """
@@ -47,6 +49,23 @@ def _run(args, threads: int | None = None, program=("-m", "ccmma_cli")) -> tuple
     return wall, int(usage.ru_maxrss), proc.returncode
 
 
+_BURN = ("import time\nt = time.perf_counter()\ns = 0\nfor i in range(4_000_000):\n    s += i\n"
+         "print(time.perf_counter() - t)")
+
+
+def cores_free() -> float:
+    """How many of the two cores CPU-bound work gets now: 2 x the time of one pure-Python loop
+    alone over the mean time of two run at once (2.0: both cores free; 1.0: the VM gives one).
+    Taken around each 1-and-2-thread pair at the largest N, so that a pair run while the VM
+    withheld the second core can be told from the code's own speed-up."""
+    def burn(k: int) -> list[float]:
+        procs = [subprocess.Popen([sys.executable, "-c", _BURN], stdout=subprocess.PIPE, text=True) for _ in range(k)]
+        return [float(p.communicate()[0]) for p in procs]
+    alone = burn(1)[0]
+    both = burn(2)
+    return 2.0 * alone / (sum(both) / 2.0)
+
+
 def _session(N: int) -> tuple[Path, float | None]:
     CACHE.mkdir(exist_ok=True)
     path = CACHE / f"scale-{N}.h5"
@@ -76,14 +95,24 @@ def run(quick: bool) -> dict:
         # one and two threads alternate, so that the VM's drift (10-40 % over minutes here) falls on
         # both alike; the speed-up is also given per back-to-back pair
         walls, rss = {1: [], 2: []}, {1: [], 2: []}
-        for _ in range(repeats):
+        last = N == Ns[-1]
+        cores = []
+        # the two-thread target is read at the largest N: more pairs there, each with the cores the
+        # VM gave just before and just after it
+        for _ in range(repeats + 2 if last and not quick else repeats):
+            before = cores_free() if last else None
             for threads in (1, 2):
                 w, r, _ = _run(["calibrate", path, "-o", tmp / f"c{N}", "-q", "--force"], threads)
                 walls[threads].append(w)
                 rss[threads].append(r)
+            if last:
+                cores.append((before, cores_free()))
         row = {str(t): {"wall_s": spread(walls[t]), "peak_rss_kib": max(rss[t]), "load_1min": os.getloadavg()[0]}
                for t in (1, 2)}
         row["speedup_per_pair"] = spread(a / b for a, b in zip(walls[1], walls[2], strict=True))
+        if last:
+            row["pairs"] = [{"wall_1_s": a, "wall_2_s": b, "speedup": a / b, "cores_free_before": c0,
+                             "cores_free_after": c1} for a, b, (c0, c1) in zip(walls[1], walls[2], cores, strict=True)]
         if N == Ns[-1]:
             # what no thread count changes: the same stack's bare CLI on this session (interpreter,
             # imports, numba's set-up, reading the readings; benchmarks/stack_floor_cli.py)
@@ -148,6 +177,10 @@ def _targets(out: dict, quick: bool) -> dict:
         sp is not None and sp >= 1.6, "x")
     if str(M) in cal:
         t["two_threads"]["per_pair"] = cal[str(M)]["speedup_per_pair"]
+        # not the target (that is the medians of every pair): the pairs the VM gave both cores for
+        quiet = [p["speedup"] for p in cal[str(M)].get("pairs", ())
+                 if min(p["cores_free_before"], p["cores_free_after"]) >= 1.8]
+        t["two_threads"]["pairs_with_both_cores_free"] = spread(quiet)
         f = cal[str(M)].get("stack_floor_s")
         own = None if f is None else (w61 - f["1"]["median"]) / (w6 - f["2"]["median"])
         add("two_threads_over_stack_floor", "proposed: two threads >= 1.6x faster than one at 10^6 on what ccmma "

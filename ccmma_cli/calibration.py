@@ -154,6 +154,8 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     scales = Scales.of(arm, session) if thermal else Scales.off()
 
     def objective_for(keep):
+        if keep.all():  # the session's own arrays, not copies (10^6 samples: 48 MB and ~20 ms)
+            return Objective(arm, session.readings, session.hole, session.placement, session.design_board, scales)
         return Objective(arm, session.readings[keep], session.hole[keep], session.placement[keep],
                          session.design_board, scales.subset(keep))
 
@@ -203,6 +205,7 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
             notes.append("the polish ended above the GSAA result; the GSAA result is kept")
 
     excluded_idx = np.zeros(0, dtype=np.int64)
+    settled = None  # (objective, x, stats) of the round that ended the rejection: `after` unless x moves again
     if reject:
         budget = int(np.floor(config.rejection.max_fraction * N))
         for _ in range(config.rejection.max_rounds):
@@ -211,6 +214,7 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
             flag = robust_outliers(st.position_errors_mm, objective.design, config.rejection.k_sigma)
             room = budget - excluded_idx.size
             if not flag.any() or room <= 0:
+                settled = (objective, x.copy(), st)
                 break
             cand = np.flatnonzero(flag)
             cand = cand[np.argsort(st.position_errors_mm[cand])[::-1][:room]]
@@ -261,7 +265,11 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     sigma, dof, cov = identify.uncertainty(objective, x, final.free_index)
     names = arm.parameter_names
     uncertainty = {names[k]: float(s) for k, s in zip(final.free_index, sigma, strict=True)}
-    after = objective.stats(x)
+    if settled is not None and settled[0] is objective and np.array_equal(settled[1], x):
+        after = settled[2]      # the same objective at the same x: the statistics are those already computed
+    else:
+        after = objective.stats(x)
+    del settled
     before = objective.stats(zero)
     box = (-box_half[final.free_index], box_half[final.free_index])
     found = checks.plausibility(arm, x, final.free_index, *box, before, after, objective.design)

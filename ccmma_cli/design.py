@@ -9,7 +9,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ccmma_cli.errors import CalibrationError
-from ccmma_cli.groups import unique_ints
 from ccmma_cli.session import group_keys
 
 
@@ -49,14 +48,14 @@ def make_design(hole, placement, board_positions_mm) -> Design:
     its own board (sessions pooled from several files, each with its board)."""
     hole = np.asarray(hole, dtype=np.int64)
     placement = np.asarray(placement, dtype=np.int64)
+    # one integer key per (placement, hole), sorted stably: the order of
+    # lexsort((index, hole, placement)) without np.unique(axis=0)
+    key, places, holes = group_keys(placement, hole)
     if isinstance(board_positions_mm, dict):
         boards = {int(k): np.asarray(v, dtype=np.float64) for k, v in board_positions_mm.items()}
     else:
         one = np.asarray(board_positions_mm, dtype=np.float64)
-        boards = {int(p): one for p in unique_ints(placement)}
-    # one integer key per (placement, hole), sorted stably: the order of
-    # lexsort((index, hole, placement)) without np.unique(axis=0)
-    key, places, holes = group_keys(placement, hole)
+        boards = {int(p): one for p in places}
     order = np.argsort(key, kind="stable")
     ks = key[order]
     first = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]])) if ks.size else np.zeros(0, np.int64)

@@ -15,12 +15,20 @@ def unique_ints(values, return_inverse: bool = False, return_counts: bool = Fals
     lo, hi = int(v.min()), int(v.max())
     if hi - lo > max(v.size, 1 << 16) or hi > np.iinfo(np.int64).max:
         return np.unique(v, return_inverse=return_inverse, return_counts=return_counts)
-    shifted = v.astype(np.int64) - lo          # in int64: int8 - (-128) would wrap in int8
+    if lo == hi:            # one value (one placement): nothing to count
+        out = [v[:1].copy()]
+        if return_inverse:
+            out.append(np.zeros(v.size, dtype=np.intp))
+        if return_counts:
+            out.append(np.array([v.size], dtype=np.intp))
+        return out[0] if len(out) == 1 else tuple(out)
+    shifted = v.astype(np.int64, copy=False) - lo   # in int64: int8 - (-128) would wrap in int8
     counts = np.bincount(shifted)
     present = counts > 0
     out = [(np.flatnonzero(present) + lo).astype(v.dtype)]
     if return_inverse:
-        out.append((np.cumsum(present) - 1)[shifted])
+        # every value of the span present (holes 0..9, one placement): the rank is the shift itself
+        out.append(shifted if present.all() else (np.cumsum(present) - 1)[shifted])
     if return_counts:
         out.append(counts[present])
     return out[0] if len(out) == 1 else tuple(out)

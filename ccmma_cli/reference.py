@@ -25,7 +25,7 @@ def rot_z(a):
 
 
 def trans(x=0.0, y=0.0, z=0.0):
-    T = np.eye(4)
+    T = np.eye(4, dtype=np.result_type(x, y, z, 1.0))    # complex for `objective_gradient`
     T[:3, 3] = (x, y, z)
     return T
 
@@ -53,10 +53,11 @@ def positions(readings, revolute, nominal, errors, tool_mm, link_scale=None, too
     link_scale (N, J): sample n's factor of joint j's lengths l and d (nominal plus error; a
     prismatic reading is not scaled); tool_scale (N,): its factor of the tool offset."""
     readings = np.asarray(readings, dtype=float)
-    actual = np.asarray(nominal, dtype=float) + np.asarray(errors, dtype=float)
-    out = np.empty((readings.shape[0], 3))
+    # complex errors give complex positions (`objective_gradient`); real ones float64 as always
+    actual = np.asarray(nominal, dtype=float) + np.asarray(errors, dtype=np.result_type(errors, 1.0))
+    out = np.empty((readings.shape[0], 3), dtype=actual.dtype)
     for n, q in enumerate(readings):
-        T = np.eye(4)
+        T = np.eye(4, dtype=actual.dtype)
         ft = 1.0 if tool_scale is None else tool_scale[n]
         tip = np.append(np.asarray(tool_mm, dtype=float) * ft, 1.0)
         for j, (l, d, a, b, th) in enumerate(actual):
@@ -103,6 +104,38 @@ def objective(pos, hole, placement, board_positions_mm):
         cents.append(c)
         counts.append(len(p))
     return F + _length_term(uniq, cents, counts, board_positions_mm)
+
+
+def objective_gradient(readings, hole, placement, board_positions_mm, revolute, nominal, tool_mm, errors, columns,
+                       link_scale=None, tool_scale=None, h=1e-30):
+    """dF/dE_k of MODEL.md §4 for the error columns k, by the complex step (Squire and Trapp
+    1998): F at E + i h e_k, Im F / h. No difference is taken, so the value is exact to rounding
+    whatever h: an independent check of the analytic Jacobian and of where the polish stops (the
+    stationary point, J^T r = 0). F is written without abs or norm (sqrt(d . d)), which are not
+    analytic."""
+    errors = np.asarray(errors, dtype=float).ravel()
+    J = len(revolute)
+    labels, uniq = group_labels(hole, placement)
+    board = np.asarray(board_positions_mm, dtype=float)
+    groups = [labels == g for g in range(len(uniq))]
+    counts = [int(m.sum()) for m in groups]
+    out = np.empty(len(columns))
+    for i, k in enumerate(columns):
+        e = errors.astype(complex)
+        e[k] += 1j * h
+        pos = positions(readings, revolute, nominal, e.reshape(J, 5), tool_mm, link_scale, tool_scale)
+        cents = [pos[m].mean(axis=0) for m in groups]
+        F = sum(np.sum((pos[m] - c) * (pos[m] - c)) for m, c in zip(groups, cents, strict=True))
+        for a in range(len(uniq)):
+            for b in range(a + 1, len(uniq)):
+                if uniq[a, 0] != uniq[b, 0]:
+                    continue
+                D = np.linalg.norm(board[uniq[a, 1]] - board[uniq[b, 1]])
+                d = cents[a] - cents[b]
+                ell = np.sqrt(np.sum(d * d)) - D
+                F = F + counts[a] * counts[b] / (counts[a] + counts[b]) * ell * ell
+        out[i] = F.imag / h
+    return out
 
 
 def objective_pairwise(pos, hole, placement, board_positions_mm):

@@ -362,6 +362,8 @@ def group_keys(placement, hole) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     H = holes.size. Instead of np.unique(axis=0), which sorts rows as records (1.5 s for 10^6)."""
     places, p_rank = unique_ints(placement, return_inverse=True)
     holes, h_rank = unique_ints(hole, return_inverse=True)
+    if places.size == 1:    # one placement, as most sessions: the key is the hole's rank
+        return h_rank.ravel().astype(np.int64, copy=False), places, holes
     return p_rank.ravel().astype(np.int64) * max(holes.size, 1) + h_rank.ravel(), places, holes
 
 

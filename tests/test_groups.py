@@ -34,7 +34,7 @@ def test_agrees_with_np_unique(typed, inverse, counts):
 
 @pytest.mark.parametrize("v", [np.zeros(0, np.int64), np.array([0, 2**40, -2**40]), np.array([1.5, 1.5, 0.0]),
                                np.array([True, False, True]), np.array([-128, 127, 0], dtype=np.int8),
-                               np.array([-20000, 20000, 5], dtype=np.int16),
+                               np.array([-20000, 20000, 5], dtype=np.int16), np.array([7, 7, 7], dtype=np.int16),
                                np.array([2**64 - 1, 2**64 - 3, 2**64 - 1], dtype=np.uint64)])
 def test_empty_wide_extreme_and_non_integer_arrays(v):
     _same(unique_ints(v, return_inverse=True, return_counts=True),

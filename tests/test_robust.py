@@ -49,6 +49,22 @@ def test_rejection_recovers_the_floor_on_a_clean_held_out_session(arm, fraction,
     assert ratio_plain > ratio_robust + 0.01   # measurably worse without rejection
 
 
+def test_the_reported_statistics_are_those_of_the_samples_used_at_the_reported_errors(arm):
+    # calibrate reuses the last rejection round's statistics as `after` when nothing moved since;
+    # they must be what a fresh evaluation on the samples finally used gives, bit for bit
+    session = read_session(SAMPLES / "paper-outliers.h5")
+    cal = calibrate(arm, session, load_optimizer(None), seed=0)
+    assert cal.excluded and not cal.used.all()
+    keep = cal.used
+    fresh = Objective(arm, session.readings[keep], session.hole[keep], session.placement[keep],
+                      session.design_board)
+    for got, x in ((cal.after, cal.errors), (cal.before, np.zeros_like(cal.errors))):
+        want = fresh.stats(x)
+        np.testing.assert_array_equal(got.position_errors_mm, want.position_errors_mm)
+        np.testing.assert_array_equal(got.length_errors_mm, want.length_errors_mm)
+        assert got.objective == want.objective
+
+
 def test_rejection_excludes_nothing_on_a_clean_session(arm):
     cal = calibrate(arm, read_session(SAMPLES / "paper-table2.h5"), load_optimizer(None), seed=0)
     assert cal.excluded == () and cal.used.all()

@@ -228,3 +228,46 @@ def test_the_polish_ends_at_the_minimum_not_where_ftol_fired(final_steps, monkey
         assert left < 1e-10
     else:
         assert left > 1e-10     # what the steps are for: MINPACK alone stops further out here
+
+
+def _complex_step_gradient(arm, s, x, free):
+    return reference.objective_gradient(s.readings, s.hole, s.placement, s.board_positions_mm, arm.revolute,
+                                        arm.nominal, arm.tool_mm, x, free)
+
+
+def test_the_analytic_gradient_is_the_complex_step_one(compact):
+    """J^T r from the accumulated factor (R^T z) against dF/dE by the complex step on the plain
+    numpy twin: exact to rounding, unlike the central differences above."""
+    arm, s, truth = compact
+    obj = Objective.from_session(arm, s)
+    free = identify.analyse(obj, np.zeros(obj.n_params), 0.01).free_index
+    for x in (np.zeros(obj.n_params), 0.5 * truth.ravel()):
+        R = polish.compressed_problem(obj, x, free)
+        k = free.size
+        analytic = 2.0 * R[:k, :k].T @ R[:k, k]          # dF/dE = 2 J^T r = 2 R^T z
+        np.testing.assert_allclose(analytic, _complex_step_gradient(arm, s, x, free), rtol=1e-9,
+                                   atol=1e-10 * np.abs(analytic).max())
+
+
+def test_the_polish_ends_where_an_independent_gradient_is_zero(compact):
+    """Where the polish stops, the Newton step from the complex-step gradient of F (computed by
+    the numpy twin, sharing nothing with the kernels) is at the rounding level in sigmas; a point
+    1e-6 sigma away shows as 1e-6 sigma, so the check can tell. (The code before issue 14
+    stopped 2-3e-8 relative from this point on the two-placement sample sessions.)"""
+    from ccmma_cli.settings import PolishSettings
+    arm, s, truth = compact
+    obj = Objective.from_session(arm, s)
+    free = identify.analyse(obj, np.zeros(obj.n_params), 0.01).free_index
+    x = polish.polish(obj, np.zeros(obj.n_params), free, PolishSettings()).x
+    sigma = identify.uncertainty(obj, x, free)[0]
+    R = polish.compressed_problem(obj, x, free)
+    k = free.size
+    hessian = 2.0 * R[:k, :k].T @ R[:k, :k]
+
+    def newton_step_in_sigmas(at):
+        return np.linalg.solve(hessian, -_complex_step_gradient(arm, s, at, free)) / sigma
+
+    assert np.max(np.abs(newton_step_in_sigmas(x))) < 1e-9
+    off = x.copy()
+    off[free[0]] += 1e-6 * sigma[0]
+    assert newton_step_in_sigmas(off)[0] == pytest.approx(-1e-6, rel=0.01)
