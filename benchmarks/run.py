@@ -37,6 +37,21 @@ if str(_ROOT) not in sys.path:
 SECTIONS = ("kernel", "scaling", "floor", "end_to_end", "suite", "scale", "uncertainty")
 
 
+def _cpu() -> dict:
+    """The CPU's model and the SIMD extensions numpy's and numba's code paths depend on (Linux:
+    /proc/cpuinfo; elsewhere platform.processor())."""
+    import platform
+    try:
+        text = open("/proc/cpuinfo").read()
+    except OSError:
+        return {"model": platform.processor(), "simd": None}
+    fields = dict(line.split(":", 1) for line in text.splitlines() if ":" in line)
+    fields = {k.strip(): v.strip() for k, v in fields.items()}
+    flags = set(fields.get("flags", "").split())
+    simd = [f for f in ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512dq", "avx512vl") if f in flags]
+    return {"model": fields.get("model name"), "simd": simd}
+
+
 def _machine() -> dict:
     import platform
 
@@ -46,7 +61,7 @@ def _machine() -> dict:
     import scipy
 
     return {"python": platform.python_version(), "executable": sys.executable, "platform": platform.platform(),
-            "cpu_count": os.cpu_count(), "numpy": np.__version__, "numba": numba.__version__,
+            "cpu_count": os.cpu_count(), "cpu": _cpu(), "numpy": np.__version__, "numba": numba.__version__,
             "scipy": scipy.__version__, "h5py": h5py.__version__, "numba_threads": numba.get_num_threads(),
             "threading_layer": None, "openblas_num_threads_at_start": _OPENBLAS_AT_START,
             "openblas_num_threads_set_at_start": _OPENBLAS_AT_START is not None,
