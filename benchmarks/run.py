@@ -47,9 +47,10 @@ def _cpu() -> dict:
         return {"model": platform.processor(), "simd": None}
     fields = dict(line.split(":", 1) for line in text.splitlines() if ":" in line)
     fields = {k.strip(): v.strip() for k, v in fields.items()}
-    flags = set(fields.get("flags", "").split())
+    flags = set((fields.get("flags") or fields.get("Features", "")).split())   # x86 / ARM
     simd = [f for f in ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512dq", "avx512vl") if f in flags]
-    return {"model": fields.get("model name"), "simd": simd}
+    simd += [f for f in ("neon", "asimd", "sve") if f in flags]
+    return {"model": fields.get("model name") or fields.get("CPU part"), "simd": simd}
 
 
 def _machine() -> dict:

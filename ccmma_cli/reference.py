@@ -54,7 +54,8 @@ def positions(readings, revolute, nominal, errors, tool_mm, link_scale=None, too
     prismatic reading is not scaled); tool_scale (N,): its factor of the tool offset."""
     readings = np.asarray(readings, dtype=float)
     # complex errors give complex positions (`objective_gradient`); real ones float64 as always
-    actual = np.asarray(nominal, dtype=float) + np.asarray(errors, dtype=np.result_type(errors, 1.0))
+    errors = np.asarray(errors)
+    actual = np.asarray(nominal, dtype=float) + errors.astype(np.result_type(errors, 1.0))
     out = np.empty((readings.shape[0], 3), dtype=actual.dtype)
     for n, q in enumerate(readings):
         T = np.eye(4, dtype=actual.dtype)
@@ -112,11 +113,16 @@ def objective_gradient(readings, hole, placement, board_positions_mm, revolute, 
     1998): F at E + i h e_k, Im F / h. No difference is taken, so the value is exact to rounding
     whatever h: an independent check of the analytic Jacobian and of where the polish stops (the
     stationary point, J^T r = 0). F is written without abs or norm (sqrt(d . d)), which are not
-    analytic."""
+    analytic. `board_positions_mm`: one board, or a mapping placement -> its board (pooled
+    sessions), with any thermal factor already applied (`Scales.boards`): the length factors
+    here scale the arm only."""
     errors = np.asarray(errors, dtype=float).ravel()
     J = len(revolute)
     labels, uniq = group_labels(hole, placement)
-    board = np.asarray(board_positions_mm, dtype=float)
+    if isinstance(board_positions_mm, dict):
+        boards = {int(k): np.asarray(v, dtype=float) for k, v in board_positions_mm.items()}
+    else:
+        boards = {int(p): np.asarray(board_positions_mm, dtype=float) for p in np.unique(uniq[:, 0])}
     groups = [labels == g for g in range(len(uniq))]
     counts = [int(m.sum()) for m in groups]
     out = np.empty(len(columns))
@@ -130,6 +136,7 @@ def objective_gradient(readings, hole, placement, board_positions_mm, revolute, 
             for b in range(a + 1, len(uniq)):
                 if uniq[a, 0] != uniq[b, 0]:
                     continue
+                board = boards[int(uniq[a, 0])]
                 D = np.linalg.norm(board[uniq[a, 1]] - board[uniq[b, 1]])
                 d = cents[a] - cents[b]
                 ell = np.sqrt(np.sum(d * d)) - D

@@ -65,6 +65,33 @@ def test_the_reported_statistics_are_those_of_the_samples_used_at_the_reported_e
         assert got.objective == want.objective
 
 
+def test_statistics_are_recomputed_when_x_moves_after_the_last_rejection_round(arm, monkeypatch):
+    # the reuse above must not survive a move of x after the rejection rounds (here an alias fold
+    # that shifts one identified error): `after` is then the statistics at the reported errors
+    import types
+
+    from ccmma_cli import calibration as calibration_module
+    session = read_session(SAMPLES / "paper-outliers.h5")
+    cfg = load_optimizer(None)
+    moved = {}
+
+    def shifted(arm_, x, box_half, value):
+        y = x.copy()
+        k = int(np.flatnonzero(x)[0])
+        y[k] += 1e-4 * max(abs(x[k]), 1e-3)
+        moved["k"] = k
+        return types.SimpleNamespace(x=y, changed=False, moves=())
+
+    monkeypatch.setattr(calibration_module.aliases, "fold", shifted)
+    cal = calibrate(arm, session, cfg, seed=0)
+    assert "k" in moved and cal.excluded
+    keep = cal.used
+    fresh = Objective(arm, session.readings[keep], session.hole[keep], session.placement[keep],
+                      session.design_board).stats(cal.errors)
+    np.testing.assert_array_equal(cal.after.position_errors_mm, fresh.position_errors_mm)
+    assert cal.after.objective == fresh.objective
+
+
 def test_rejection_excludes_nothing_on_a_clean_session(arm):
     cal = calibrate(arm, read_session(SAMPLES / "paper-table2.h5"), load_optimizer(None), seed=0)
     assert cal.excluded == () and cal.used.all()

@@ -249,15 +249,19 @@ def test_the_analytic_gradient_is_the_complex_step_one(compact):
                                    atol=1e-10 * np.abs(analytic).max())
 
 
-def test_the_polish_ends_where_an_independent_gradient_is_zero(compact):
-    """Where the polish stops, the Newton step from the complex-step gradient of F (computed by
-    the numpy twin, sharing nothing with the kernels) is at the rounding level in sigmas; a point
-    1e-6 sigma away shows as 1e-6 sigma, so the check can tell. (The code before issue 14
-    stopped 2-3e-8 relative from this point on the two-placement sample sessions.)"""
+@pytest.mark.parametrize("final_steps", [polish.FINAL_STEPS, 0])
+def test_the_polish_ends_where_an_independent_gradient_is_zero(final_steps, monkeypatch):
+    """The test above, judged by a check that shares nothing with the kernels: the Newton step
+    from the complex-step gradient of F on the numpy twin. With the Gauss-Newton steps it is at
+    the rounding level (1.4e-11 sigma on this session); MINPACK alone stops further out here
+    (2.2e-10 sigma); a point 1e-6 sigma away reads as 1e-6 sigma."""
+    from ccmma_cli.session import read_session
     from ccmma_cli.settings import PolishSettings
-    arm, s, truth = compact
+    s = read_session(ROOT / "sample_sessions" / "paper-two-placements.h5")
+    arm = load_arm(s.arm_name)
     obj = Objective.from_session(arm, s)
     free = identify.analyse(obj, np.zeros(obj.n_params), 0.01).free_index
+    monkeypatch.setattr(polish, "FINAL_STEPS", final_steps)
     x = polish.polish(obj, np.zeros(obj.n_params), free, PolishSettings()).x
     sigma = identify.uncertainty(obj, x, free)[0]
     R = polish.compressed_problem(obj, x, free)
@@ -267,7 +271,11 @@ def test_the_polish_ends_where_an_independent_gradient_is_zero(compact):
     def newton_step_in_sigmas(at):
         return np.linalg.solve(hessian, -_complex_step_gradient(arm, s, at, free)) / sigma
 
-    assert np.max(np.abs(newton_step_in_sigmas(x))) < 1e-9
-    off = x.copy()
-    off[free[0]] += 1e-6 * sigma[0]
-    assert newton_step_in_sigmas(off)[0] == pytest.approx(-1e-6, rel=0.01)
+    left = np.max(np.abs(newton_step_in_sigmas(x)))
+    if final_steps:
+        assert left < 1e-10
+        off = x.copy()
+        off[free[0]] += 1e-6 * sigma[0]
+        assert newton_step_in_sigmas(off)[0] == pytest.approx(-1e-6, rel=0.01)
+    else:
+        assert left > 1e-10     # what the steps are for, seen by the independent check too
