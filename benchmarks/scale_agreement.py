@@ -83,7 +83,8 @@ def main() -> None:
                 arm = load_arm(s.arm_name)
                 keep = np.ones(s.n_samples, bool)
                 keep[n["excluded"]] = False
-                obj = Objective(arm, s.readings[keep], s.hole[keep], s.placement[keep], s.design_board)
+                used = (s.readings[keep], s.hole[keep], s.placement[keep])
+                obj = Objective(arm, *used, s.design_board)
                 free = np.array([arm.parameter_names.index(k) for k in n["identified"]])
                 xo, xn, xt = np.array(o["x"]), np.array(n["x"]), np.array(ot["x"])
                 x_min = polish.polish(obj, xn, free, PolishSettings(ftol=1e-15, max_nfev=500)).x
@@ -97,9 +98,9 @@ def main() -> None:
                 R = polish.compressed_problem(obj, x_min, free)
                 hessian = 2.0 * R[:free.size, :free.size].T @ R[:free.size, :free.size]
 
-                def newton(x, s=s, arm=arm, keep=keep, free=free, hessian=hessian, sig=sig):
-                    g = reference.objective_gradient(s.readings[keep], s.hole[keep], s.placement[keep],
-                                                     s.design_board, arm.revolute, arm.nominal, arm.tool_mm, x, free)
+                def newton(x, s=s, arm=arm, used=used, free=free, hessian=hessian, sig=sig):
+                    g = reference.objective_gradient(*used, s.design_board, arm.revolute, arm.nominal, arm.tool_mm,
+                                                     x, free)
                     step = np.linalg.solve(hessian, -g)
                     return float(np.max(np.abs(step) / np.abs(x[free]))), float(np.max(np.abs(step) / sig))
 

@@ -269,7 +269,7 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
         after = settled[2]      # the same objective at the same x: the statistics are those already computed
     else:
         after = objective.stats(x)
-    del settled
+    del settled             # not reused: its statistics (32 MB at 10^6) go before `before` is computed
     before = objective.stats(zero)
     box = (-box_half[final.free_index], box_half[final.free_index])
     found = checks.plausibility(arm, x, final.free_index, *box, before, after, objective.design)

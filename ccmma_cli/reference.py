@@ -81,27 +81,35 @@ def group_labels(hole, placement):
 
 
 def _length_term(uniq, cents, counts, board_positions_mm):
-    """sum over hole pairs of one placement of w_ab (|c_a - c_b| - D_ab)^2."""
+    """sum over hole pairs of one placement of w_ab (|c_a - c_b| - D_ab)^2. `board_positions_mm`:
+    one board, or a mapping placement -> its board. |c_a - c_b| as sqrt(d . d), not a norm (abs),
+    so that complex centroids carry the complex step (`objective_gradient`)."""
     F = 0.0
     for a in range(len(uniq)):
         for b in range(a + 1, len(uniq)):
             if uniq[a, 0] != uniq[b, 0]:
                 continue
-            D = np.linalg.norm(board_positions_mm[uniq[a, 1]] - board_positions_mm[uniq[b, 1]])
-            ell = np.linalg.norm(cents[a] - cents[b]) - D
+            board = board_positions_mm
+            if isinstance(board, dict):
+                board = board[int(uniq[a, 0])]
+            board = np.asarray(board, dtype=float)
+            D = np.linalg.norm(board[uniq[a, 1]] - board[uniq[b, 1]])
+            d = cents[a] - cents[b]
+            ell = np.sqrt(np.sum(d * d)) - D
             F += counts[a] * counts[b] / (counts[a] + counts[b]) * ell ** 2
     return F
 
 
 def objective(pos, hole, placement, board_positions_mm):
-    """MODEL.md §4 in the centroid form, straight from the definitions. pos (N, 3)."""
+    """MODEL.md §4 in the centroid form, straight from the definitions. pos (N, 3), real or
+    complex (then F is complex: `objective_gradient`)."""
     labels, uniq = group_labels(hole, placement)
     F = 0.0
     cents, counts = [], []
     for g in range(len(uniq)):
         p = pos[labels == g]
         c = p.mean(axis=0)
-        F += float(np.sum((p - c) ** 2))
+        F += np.sum((p - c) ** 2)
         cents.append(c)
         counts.append(len(p))
     return F + _length_term(uniq, cents, counts, board_positions_mm)
@@ -112,36 +120,17 @@ def objective_gradient(readings, hole, placement, board_positions_mm, revolute, 
     """dF/dE_k of MODEL.md §4 for the error columns k, by the complex step (Squire and Trapp
     1998): F at E + i h e_k, Im F / h. No difference is taken, so the value is exact to rounding
     whatever h: an independent check of the analytic Jacobian and of where the polish stops (the
-    stationary point, J^T r = 0). F is written without abs or norm (sqrt(d . d)), which are not
-    analytic. `board_positions_mm`: one board, or a mapping placement -> its board (pooled
+    stationary point, J^T r = 0). F is `objective`, which takes no abs or norm of anything complex.
+    `board_positions_mm`: one board, or a mapping placement -> its board (pooled
     sessions), with any thermal factor already applied (`Scales.boards`): the length factors
     here scale the arm only."""
     errors = np.asarray(errors, dtype=float).ravel()
-    J = len(revolute)
-    labels, uniq = group_labels(hole, placement)
-    if isinstance(board_positions_mm, dict):
-        boards = {int(k): np.asarray(v, dtype=float) for k, v in board_positions_mm.items()}
-    else:
-        boards = {int(p): np.asarray(board_positions_mm, dtype=float) for p in np.unique(uniq[:, 0])}
-    groups = [labels == g for g in range(len(uniq))]
-    counts = [int(m.sum()) for m in groups]
     out = np.empty(len(columns))
     for i, k in enumerate(columns):
         e = errors.astype(complex)
         e[k] += 1j * h
-        pos = positions(readings, revolute, nominal, e.reshape(J, 5), tool_mm, link_scale, tool_scale)
-        cents = [pos[m].mean(axis=0) for m in groups]
-        F = sum(np.sum((pos[m] - c) * (pos[m] - c)) for m, c in zip(groups, cents, strict=True))
-        for a in range(len(uniq)):
-            for b in range(a + 1, len(uniq)):
-                if uniq[a, 0] != uniq[b, 0]:
-                    continue
-                board = boards[int(uniq[a, 0])]
-                D = np.linalg.norm(board[uniq[a, 1]] - board[uniq[b, 1]])
-                d = cents[a] - cents[b]
-                ell = np.sqrt(np.sum(d * d)) - D
-                F = F + counts[a] * counts[b] / (counts[a] + counts[b]) * ell * ell
-        out[i] = F.imag / h
+        pos = positions(readings, revolute, nominal, e.reshape(len(revolute), 5), tool_mm, link_scale, tool_scale)
+        out[i] = objective(pos, hole, placement, board_positions_mm).imag / h
     return out
 
 
