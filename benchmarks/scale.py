@@ -14,6 +14,7 @@ phase: benchmarks/scale_probe.py once per N on two threads. At the largest N:
 
 from __future__ import annotations
 
+import compileall
 import json
 import os
 import subprocess
@@ -89,6 +90,10 @@ def run(quick: bool) -> dict:
         if sim is not None:
             out["simulate_s"][str(N)] = sim
     tmp = Path(tempfile.mkdtemp(prefix="ccmma-scale-"))
+    # byte-compiled as a wheel's install does: with PYTHONDONTWRITEBYTECODE (set on the benchmark
+    # machine) an editable install would compile a changed module from source in every run, at
+    # one and two threads alike (end_to_end.py does the same)
+    out["byte_compiled"] = bool(compileall.compile_dir(str(ROOT / "ccmma_cli"), quiet=1, force=False))
     for N in Ns:
         path = CACHE / f"scale-{N}.h5"
         _run(["calibrate", path, "-o", tmp / "warm", "-q", "--force"])          # warm-up (numba cache)

@@ -21,6 +21,7 @@ plain one: a session without temperatures is computed by exactly the arithmetic 
 
 from __future__ import annotations
 
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
@@ -51,7 +52,7 @@ REVOLUTE = 1
 OBJECTIVE_FASTMATH = {"reassoc"}
 
 # The kernels over pieces and over samples (Jacobian, statistics, sin/cos of the readings) are
-# parallel on Python threads, each running one sequential `nogil` kernel over a contiguous range
+# parallel on Python threads, each running one sequential `nogil` kernel over contiguous ranges
 # of items, instead of numba's `parallel=True`: a prange body is compiled several times over (the
 # function's typing, then the gufunc's, and LLVM optimizes and emits its code again in each of the
 # four libraries numba links for a parallel launch), which made these kernels 12 of the 18.6 s
@@ -63,13 +64,21 @@ OBJECTIVE_FASTMATH = {"reassoc"}
 JACOBIAN_THREAD_SAMPLES = 8192      # ~1.7 us per sample and thread: threads pay from a few 1,000 on
 POSITIONS_THREAD_SAMPLES = 100_000  # ~25 ns per sample
 TRIG_THREAD_SAMPLES = 100_000       # ~70 ns per sample (6 joints)
+CHUNKS_PER_THREAD = 32              # ranges per thread, taken in turn by whichever thread is free
 
 
 def _on_threads(kernel, args, start, min_samples, split_items=True):
-    """kernel(*args, i0, i1) over items 0 .. n-1 in contiguous ranges, one per numba thread
-    (`numba.get_num_threads()`), of about equal work, or in one call in this thread below
-    `min_samples`. start (n + 1,) nondecreasing: item i is samples start[i] .. start[i+1]-1.
-    split_items=False: the items are the samples start[0] .. start[-1]-1 themselves."""
+    """kernel(*args, i0, i1) over items 0 .. n-1 in contiguous ranges of about equal work, on
+    `numba.get_num_threads()` threads, or in one call in this thread below `min_samples`.
+    start (n + 1,) nondecreasing: item i is samples start[i] .. start[i+1]-1.
+    split_items=False: the items are the samples start[0] .. start[-1]-1 themselves.
+
+    The work is cut into CHUNKS_PER_THREAD ranges per thread, and each thread takes the next
+    range when it is done with one: halves of equal size did not take equal time (at 10^6
+    samples one thread took 3x as long as the other on the statistics' positions and on sin/cos,
+    where part of a fresh output array came from memory the process had already touched and part
+    had to be faulted in; and a vCPU is sometimes slower than its sibling). Which thread runs a
+    range does not change what it writes, so the results do not depend on the schedule."""
     n = start.shape[0] - 1
     total = int(start[-1] - start[0])
     T = min(numba.get_num_threads(), n if split_items else total)
@@ -79,16 +88,33 @@ def _on_threads(kernel, args, start, min_samples, split_items=True):
         else:
             kernel(*args, int(start[0]), int(start[-1]))
         return
-    cuts = int(start[0]) + (total * np.arange(T + 1)) // T
+    C = T * CHUNKS_PER_THREAD
+    cuts = int(start[0]) + (total * np.arange(C + 1)) // C
     if split_items:    # the first item that starts at or after each cut
         cuts = np.searchsorted(start[:-1], cuts)
         cuts[-1] = n
-    bounds = [(int(cuts[t]), int(cuts[t + 1])) for t in range(T)]
+    ranges = [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
+    lock = threading.Lock()
+
+    def run() -> None:
+        while True:
+            with lock:
+                if not ranges:
+                    return
+                i0, i1 = ranges.pop(0)
+            kernel(*args, i0, i1)
+
     with ThreadPoolExecutor(T - 1) as pool:
-        done = [pool.submit(kernel, *args, i0, i1) for i0, i1 in bounds[1:]]
-        kernel(*args, *bounds[0])
-        for d in done:
-            d.result()   # re-raises a thread's exception here
+        done = [pool.submit(run) for _ in range(T - 1)]
+        try:
+            run()
+        except BaseException:
+            with lock:       # an error or Ctrl-C here: the other threads stop after their range
+                ranges.clear()
+            raise
+        finally:
+            for d in done:
+                d.result()   # waits for every thread; re-raises a thread's exception here
 
 
 @njit(cache=True)
@@ -947,13 +973,18 @@ def _positions_pieces(trig_t, jtype, C, tool, lscale, lon, piece_start, order, B
         out_sum[p, 2] = sz
 
 
-@njit(cache=True)
 def position_errors(pos, order, piece_start, piece_group, cents, out):
     """|p_r - c_g| for every sample: pos (N, 3) and out (N,) in the original order, order (N,)
-    the sorted-to-original map, cents (G, 3). Sequential: 9 ms at 10^6 samples on one thread,
-    less than a parallel kernel's compile costs in the first run."""
-    NP = piece_start.shape[0] - 1
-    for p in range(NP):
+    the sorted-to-original map, cents (G, 3). Parallel over pieces on Python threads
+    (`_on_threads`): 9 ms at 10^6 samples on one thread, run between parallel phases."""
+    _on_threads(_position_errors, (pos, order, piece_start, piece_group, cents, out), piece_start,
+                POSITIONS_THREAD_SAMPLES)
+
+
+@njit(cache=True, nogil=True)
+def _position_errors(pos, order, piece_start, piece_group, cents, out, p0, p1):
+    """Pieces p0 .. p1-1 of `position_errors` (on one of its threads)."""
+    for p in range(p0, p1):
         g = piece_group[p]
         cx = cents[g, 0]
         cy = cents[g, 1]

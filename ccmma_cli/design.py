@@ -56,12 +56,18 @@ def make_design(hole, placement, board_positions_mm) -> Design:
     else:
         one = np.asarray(board_positions_mm, dtype=np.float64)
         boards = {int(p): one for p in places}
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
+    # a session recorded hole by hole is sorted already: its stable order is the identity, and
+    # the gather and scatter through it (some 15 ms at 10^6 samples) are skipped
+    in_order = bool(np.all(key[1:] >= key[:-1]))
+    order = np.arange(key.size) if in_order else np.argsort(key, kind="stable")
+    ks = key if in_order else key[order]
     first = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]])) if ks.size else np.zeros(0, np.int64)
     counts = np.diff(np.append(first, ks.size))
-    labels = np.empty(ks.size, dtype=np.int64)
-    labels[order] = np.repeat(np.arange(first.size), counts)
+    if in_order:
+        labels = np.repeat(np.arange(first.size), counts)
+    else:
+        labels = np.empty(ks.size, dtype=np.int64)
+        labels[order] = np.repeat(np.arange(first.size), counts)
     uk = ks[first]
     uniq = np.stack([places[uk // max(holes.size, 1)], holes[uk % max(holes.size, 1)]], axis=1)
     if np.any(counts < 2):
@@ -100,9 +106,23 @@ class Summary:
     @classmethod
     def of(cls, values) -> Summary:
         v = np.abs(np.asarray(values, dtype=np.float64))
-        if v.size == 0:
+        return cls.of_magnitudes(v, scratch=v)
+
+    @classmethod
+    def of_magnitudes(cls, v: np.ndarray, scratch: np.ndarray) -> Summary:
+        """`of` for float64 values already >= 0 (or NaN), such as distances: no absolute value is
+        taken. `scratch`, of v's size, is overwritten (it may be v itself). The same operations in
+        the same order as numpy's v.max(), v.mean() and v.std(), so the same bits; but one pass
+        and one fresh array fewer, which at 10^6 samples was most of the statistics' time."""
+        n = v.size
+        if n == 0:
             return cls(float("nan"), float("nan"), float("nan"), 0)
-        return cls(float(v.max()), float(v.mean()), float(v.std()), int(v.size))
+        mx = float(v.max())
+        mean = np.add.reduce(v, axis=None) / n
+        np.subtract(v, mean, out=scratch)
+        np.multiply(scratch, scratch, out=scratch)
+        std = np.sqrt(np.add.reduce(scratch, axis=None) / n)
+        return cls(mx, float(mean), float(std), int(n))
 
     def to_dict(self) -> dict:
         return {"max": self.max_mm, "mean": self.mean_mm, "std": self.std_mm, "count": self.count}

@@ -251,7 +251,10 @@ class Objective:
         pos_err = np.empty(self.n_samples)
         _kernels.position_errors(pos, order, self._piece_start, self._piece_group, cents, pos_err)
         ell = np.linalg.norm(cents[d.pair_a] - cents[d.pair_b], axis=1) - d.pair_dist_mm
-        F = float(np.sum(pos_err ** 2) + np.sum(d.pair_weight * ell ** 2))
-        return ErrorStats(position=Summary.of(pos_err), length=Summary.of(ell),
+        # one scratch array for the squares and for the summary's deviations (fresh 8 MB arrays
+        # at 10^6 samples cost more in page faults than the arithmetic)
+        scratch = np.multiply(pos_err, pos_err)
+        F = float(np.add.reduce(scratch) + np.sum(d.pair_weight * ell ** 2))
+        return ErrorStats(position=Summary.of_magnitudes(pos_err, scratch), length=Summary.of(ell),
                           position_errors_mm=pos_err, length_errors_mm=ell, positions_mm=pos,
                           centroids_mm=cents, objective=F)

@@ -104,6 +104,7 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
     ident = cal.identifiability
     names = cal.arm.parameter_names
     g = cal.gsaa
+    placements = [int(p) for p in unique_ints(session.placement)]
     doc = {
         "format": CALIBRATION_FORMAT,
         "format_version": CALIBRATION_FORMAT_VERSION,
@@ -121,7 +122,8 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
         # that list, mm and rad), the scatter s it is scaled by, and the readings' range
         "covariance": symmetric_covariance(cal),
         "residual_scatter_mm": residual_scatter_mm(cal),
-        "reading_range": reading_range(cal.arm, session.readings[cal.used]),
+        # no boolean-indexed copy (32 MB at 10^6 samples of 4 joints) when every sample was used
+        "reading_range": reading_range(cal.arm, session.readings if cal.used.all() else session.readings[cal.used]),
         "stats": {"before": cal.before.to_dict(), "after": cal.after.to_dict(),
                   "improvement": cal.improvement},
         "optimizer": {
@@ -157,10 +159,10 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
             "sha256": "" if session.files else session_sha256,
             "files": list(session.files) or [{"path": str(Path(session.source).resolve()) if session.source else "",
                                                "sha256": session_sha256, "samples": session.n_samples,
-                                               "placements": sorted(int(p) for p in unique_ints(session.placement))}],
+                                               "placements": placements}],
             "samples": session.n_samples,
             "samples_used": int(cal.used.sum()),
-            "placements": int(unique_ints(session.placement).size),
+            "placements": len(placements),
             "holes": int(unique_ints(group_keys(session.placement, session.hole)[0]).size),
             "hole_pairs": int(cal.after.length.count),
         },

@@ -346,14 +346,15 @@ def _per_sample(f: h5py.File, name: str, kinds: str, expected: str, n: int, path
 
 def _check_finite(values: np.ndarray, path: str, field_name: str, what: str,
                   fix: str = "Drop or re-measure the invalid samples before calibrating") -> None:
+    if np.isfinite(values).all():
+        return
     bad = ~np.isfinite(values)
-    if bad.any():
-        first = tuple(int(i) for i in np.argwhere(bad)[0])
-        where = (f"sample {first[0]}, column {first[1] + 1}" if values.ndim == 2 and what == "sample"
-                 else f"index {first if len(first) > 1 else first[0]}")
-        raise SessionError(f"expected finite values, found {int(bad.sum())} NaN/Inf value(s), the first at "
-                           f"{where}", path=path, field=field_name,
-                           fix=fix)
+    first = tuple(int(i) for i in np.argwhere(bad)[0])
+    where = (f"sample {first[0]}, column {first[1] + 1}" if values.ndim == 2 and what == "sample"
+             else f"index {first if len(first) > 1 else first[0]}")
+    raise SessionError(f"expected finite values, found {int(bad.sum())} NaN/Inf value(s), the first at "
+                       f"{where}", path=path, field=field_name,
+                       fix=fix)
 
 
 def group_keys(placement, hole) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -390,7 +391,7 @@ def _read_readings(readings_ds, units, path: str) -> np.ndarray:
         # An encoder reading beyond one turn in a column declared rad is almost always degrees
         # logged as radians (a 30 deg reading looks like 30 rad); nothing sensible can follow.
         col = readings[:, j]
-        if u == "rad" and np.any(np.abs(col) > 2 * np.pi):
+        if u == "rad" and (col.max() > 2 * np.pi or col.min() < -2 * np.pi):   # finite: |col| > 2 pi
             i = int(np.argmax(np.abs(col) > 2 * np.pi))
             raise SessionError(f"column {j + 1} is declared 'rad' but holds {col[i]:g} at sample {i} "
                                f"({int(np.sum(np.abs(col) > 2 * np.pi))} value(s) beyond 2*pi): these look like "
@@ -1000,6 +1001,8 @@ def range_warnings(session: Session, arm) -> list[str]:
     for j in range(arm.n_joints):
         lo, hi = arm.ranges[j]
         col = session.readings[:, j]
+        if col.min() >= lo and col.max() <= hi:    # the readings are finite: nothing outside
+            continue
         outside = int(np.count_nonzero((col < lo) | (col > hi)))
         if outside:
             unit = "deg" if arm.joint_types[j] == "revolute" else "mm"

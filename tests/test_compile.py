@@ -67,6 +67,32 @@ def test_threaded_kernels_do_not_depend_on_the_threads():
             assert a.tobytes() == b.tobytes()
 
 
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two numba threads")
+def test_on_threads_gives_the_next_range_to_whichever_thread_is_free():
+    """A thread held up on one range (page faults, a slower vCPU) does not hold up the others:
+    the rest of the ranges go to the thread that is free, not half to each."""
+    import threading
+    import time
+    ran: dict[str, list[int]] = {}
+
+    def kernel(i0, i1):
+        if i0 == 0:
+            time.sleep(0.5)
+        ran.setdefault(threading.current_thread().name, []).append(i0)
+
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(2)
+        _kernels._on_threads(kernel, (), np.array([0, 64_000]), 1, split_items=False)
+    finally:
+        numba.set_num_threads(before)
+    assert len(ran) == 2
+    slow = next(name for name, starts in ran.items() if 0 in starts)
+    fast = next(name for name in ran if name != slow)
+    assert sorted(ran[slow] + ran[fast]) == sorted(set(ran[slow] + ran[fast]))
+    assert len(ran[fast]) >= 2 * _kernels.CHUNKS_PER_THREAD - 2   # all but the slow one's range(s)
+
+
 def test_on_threads_covers_every_item_once_and_reraises():
     start = np.array([0, 5, 5, 9000, 9001, 20000, 30000], dtype=np.int64)
     seen = []
@@ -103,7 +129,7 @@ F = obj.evaluate(1e-3 * np.random.default_rng(5).standard_normal((40, P)))
 obj.jacobian_summary(np.zeros(P), np.arange(P), np.full(P, 1e-3))
 obj.stats(np.zeros(P))
 names = ("_joint_constants_at", "objective_population", "_chain_block", "_jacobian_pieces", "_positions_pieces",
-         "position_errors", "_trig_joint_major", "qr_merge")
+         "_position_errors", "_trig_joint_major", "qr_merge")
 print(json.dumps({n: len(getattr(_kernels, n).signatures) for n in names}))
 print(F.tobytes().hex())
 """

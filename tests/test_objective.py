@@ -221,6 +221,51 @@ def test_summary_is_population_std_of_absolute_values():
     assert empty.count == 0 and np.isnan(empty.max_mm)
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), max_size=300),
+       st.integers(0, 6))
+def test_summary_is_numpys_max_mean_std_bit_for_bit(values, scale):
+    """Summary.of and of_magnitudes (one scratch array, no second mean) give the very bits of
+    numpy's abs().max(), .mean(), .std(); NaN where numpy gives NaN."""
+    with np.errstate(all="ignore"):
+        v = np.asarray(values, dtype=np.float64) * 10.0 ** (scale - 3)
+        a = np.abs(v)
+        want = (a.max(), a.mean(), a.std()) if a.size else (np.nan,) * 3
+        for got in (Summary.of(v), Summary.of_magnitudes(a.copy(), np.empty_like(a))):
+            assert got.count == a.size
+            for g, w in zip((got.max_mm, got.mean_mm, got.std_mm), want, strict=True):
+                assert (np.isnan(g) and np.isnan(w)) or np.float64(g).tobytes() == np.float64(w).tobytes()
+
+
+def test_summary_of_large_arrays_is_numpys_bit_for_bit():
+    rng = np.random.default_rng(8)
+    for n in (1, 7, 4097, 1_000_003):
+        a = np.abs(rng.standard_normal(n)) * 0.03
+        got = Summary.of_magnitudes(a, np.empty(n))
+        assert (got.max_mm, got.mean_mm, got.std_mm) == (a.max(), a.mean(), a.std())
+
+
+@pytest.mark.parametrize("sort", [True, False])
+def test_make_design_order_is_the_stable_sort_of_placement_and_hole(sort):
+    """Sorted input takes the identity shortcut; either way the order, labels and groups are
+    those of a stable sort by (placement, hole)."""
+    rng = np.random.default_rng(11)
+    board = np.column_stack([np.arange(10) * 100.0, np.zeros(10), np.zeros(10)])
+    hole = rng.integers(0, 10, 5000)
+    placement = rng.integers(3, 6, 5000)
+    if sort:
+        o = np.lexsort((hole, placement))
+        hole, placement = hole[o], placement[o]
+    d = make_design(hole, placement, board)
+    want = np.lexsort((np.arange(hole.size), hole, placement))
+    assert np.array_equal(d.order, want)
+    pairs = np.stack([placement, hole], axis=1)
+    _, inv = np.unique(pairs, axis=0, return_inverse=True)
+    assert np.array_equal(d.labels, inv.ravel())
+    assert np.array_equal(d.group_count, np.bincount(inv.ravel()))
+    assert np.array_equal(np.diff(d.group_start), d.group_count)
+
+
 def test_make_design_refuses_a_group_of_one_sample():
     board = np.array([[0.0, 0, 0], [100.0, 0, 0]])
     make_design([0, 0, 1, 1], [0, 0, 0, 0], board)          # fine
