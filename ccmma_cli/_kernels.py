@@ -102,19 +102,23 @@ def _on_threads(kernel, args, start, min_samples, split_items=True):
                 if not ranges:
                     return
                 i0, i1 = ranges.pop(0)
-            kernel(*args, i0, i1)
+            try:
+                kernel(*args, i0, i1)
+            except BaseException:
+                with lock:   # an error or Ctrl-C: the other threads stop after the range they are on
+                    ranges.clear()
+                raise
 
     with ThreadPoolExecutor(T - 1) as pool:
         done = [pool.submit(run) for _ in range(T - 1)]
         try:
             run()
-        except BaseException:
-            with lock:       # an error or Ctrl-C here: the other threads stop after their range
-                ranges.clear()
-            raise
         finally:
-            for d in done:
-                d.result()   # waits for every thread; re-raises a thread's exception here
+            # wait for every thread; an error of this thread (or Ctrl-C) goes up as it is
+            errors = [d.exception() for d in done]
+    for e in errors:
+        if e is not None:
+            raise e          # a thread's error, here
 
 
 @njit(cache=True)

@@ -111,7 +111,7 @@ class Summary:
     @classmethod
     def of_magnitudes(cls, v: np.ndarray, scratch: np.ndarray) -> Summary:
         """`of` for float64 values already >= 0 (or NaN), such as distances: no absolute value is
-        taken. `scratch`, of v's size, is overwritten (it may be v itself). The same operations in
+        taken. `scratch`, of v's shape, is overwritten (it may be v itself). The same operations in
         the same order as numpy's v.max(), v.mean() and v.std(), so the same bits; but one pass
         and one fresh array fewer, which at 10^6 samples was most of the statistics' time."""
         n = v.size

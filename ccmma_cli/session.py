@@ -1001,7 +1001,7 @@ def range_warnings(session: Session, arm) -> list[str]:
     for j in range(arm.n_joints):
         lo, hi = arm.ranges[j]
         col = session.readings[:, j]
-        if col.min() >= lo and col.max() <= hi:    # the readings are finite: nothing outside
+        if col.size == 0 or (col.min() >= lo and col.max() <= hi):    # finite readings: none outside
             continue
         outside = int(np.count_nonzero((col < lo) | (col > hi)))
         if outside:

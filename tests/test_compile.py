@@ -93,6 +93,36 @@ def test_on_threads_gives_the_next_range_to_whichever_thread_is_free():
     assert len(ran[fast]) >= 2 * _kernels.CHUNKS_PER_THREAD - 2   # all but the slow one's range(s)
 
 
+@pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two numba threads")
+def test_on_threads_stops_every_thread_on_an_error_and_keeps_ctrl_c():
+    """A thread's error stops the others after their current range (not all 64 ranges run), and
+    an interrupt in the calling thread is what goes up even when a thread also failed."""
+    import threading
+    import time
+    main = threading.current_thread()
+    ran = []
+
+    def kernel(what, i0, i1):
+        time.sleep(0.005)
+        ran.append(i0)
+        if threading.current_thread() is not main:
+            raise ValueError("from a thread")
+        if what == "interrupt":
+            time.sleep(0.05)     # the thread has failed by now
+            raise KeyboardInterrupt
+
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(2)
+        with pytest.raises(ValueError, match="from a thread"):
+            _kernels._on_threads(kernel, ("ok",), np.array([0, 64_000]), 1, split_items=False)
+        assert len(ran) < 10
+        with pytest.raises(KeyboardInterrupt):
+            _kernels._on_threads(kernel, ("interrupt",), np.array([0, 64_000]), 1, split_items=False)
+    finally:
+        numba.set_num_threads(before)
+
+
 def test_on_threads_covers_every_item_once_and_reraises():
     start = np.array([0, 5, 5, 9000, 9001, 20000, 30000], dtype=np.int64)
     seen = []
