@@ -118,7 +118,6 @@ def run(quick: bool) -> dict:
         if last:
             row["pairs"] = [{"wall_1_s": a, "wall_2_s": b, "speedup": a / b, "cores_free_before": c0,
                              "cores_free_after": c1} for a, b, (c0, c1) in zip(walls[1], walls[2], cores, strict=True)]
-        if last:
             # what no thread count changes: the same stack's bare CLI on this session (interpreter,
             # imports, numba's set-up, reading the readings; benchmarks/stack_floor_cli.py)
             floor = {1: [], 2: []}

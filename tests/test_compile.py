@@ -8,6 +8,8 @@ import json
 import os
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import numba
@@ -71,8 +73,6 @@ def test_threaded_kernels_do_not_depend_on_the_threads():
 def test_on_threads_gives_the_next_range_to_whichever_thread_is_free():
     """A thread held up on one range (page faults, a slower vCPU) does not hold up the others:
     the rest of the ranges go to the thread that is free, not half to each."""
-    import threading
-    import time
     ran: dict[str, list[int]] = {}
 
     def kernel(i0, i1):
@@ -97,8 +97,6 @@ def test_on_threads_gives_the_next_range_to_whichever_thread_is_free():
 def test_on_threads_stops_every_thread_on_an_error_and_keeps_ctrl_c():
     """A thread's error stops the others after their current range (not all 64 ranges run), and
     an interrupt in the calling thread is what goes up even when a thread also failed."""
-    import threading
-    import time
     main = threading.current_thread()
     ran = []
 
