@@ -18,7 +18,7 @@ from ccmma_cli.gsaa import Gsaa, SolverResult
 from ccmma_cli.kinematics import positions
 from ccmma_cli.objective import Objective
 from ccmma_cli.polish import PolishResult, polish
-from ccmma_cli.session import Session, range_warnings
+from ccmma_cli.session import Session, check_joint_units, range_warnings
 from ccmma_cli.settings import OptimizerConfig
 from ccmma_cli.thermal import Corrections, Scales, corrections
 
@@ -147,6 +147,7 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
                                path=session.source, field="/ attr arm",
                                fix="pass the session's own arm, or --force-arm if the names differ but the arm is "
                                    "the same")
+    check_joint_units(session, arm)
     do_polish = config.polish.enabled if do_polish is None else do_polish
     reject = config.rejection.enabled if reject is None else reject
     warnings = session_warnings(arm, session, thermal)
@@ -230,8 +231,11 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
                 gsaa_result = run_gsaa(objective)
                 x[free] = gsaa_result.x
         if excluded_idx.size and excluded_idx.size >= budget:
-            notes.append(f"outlier rejection stopped at its limit of {budget} samples "
-                         f"({config.rejection.max_fraction:.0%}); more may be bad")
+            # a warning, not a note: the fit may still hold outliers (20 % slipped samples left a
+            # held-out mean error of 0.074 mm against 0.028 mm), and notes are easy to miss
+            warnings.append(f"outlier rejection stopped at its limit of {budget} samples "
+                            f"({config.rejection.max_fraction:.0%}): more samples may be bad; check the session "
+                            "(ccmma inspect) or record it again")
 
     box_half = config.bounds.half_widths(arm.n_joints)
 

@@ -132,7 +132,8 @@ def _print_json(obj) -> None:
 
 @app.command()
 def simulate(
-    output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write (.h5).")],
+    # a str, not a Path: Path drops a trailing slash, and "-o FOLDER/" must mean a file inside FOLDER
+    output: Annotated[str, typer.Option("-o", "--output", help="Session file to write (.h5), or a folder for it.")],
     arm: Annotated[str, typer.Option(help="Arm config: a path or a name in configs/.")] = "ccmma-4dof",
     errors: Annotated[str, typer.Option(help="True errors: paper (docs/MODEL.md §2, Table 2), zero, random, "
                                              "or a YAML file.")] = "paper",
@@ -173,14 +174,14 @@ def simulate(
     _state["quiet"] = quiet
     with _edge():
         from ccmma_cli.atomic import guard, in_folder
-        from ccmma_cli.session import SESSION_KIND, write_session
+        from ccmma_cli.session import SIMULATED_SESSION_KIND, write_session
         from ccmma_cli.simulate import NoiseModel, Placement, error_table, simulate_session
         if angle_unit not in ("rad", "deg"):
             raise typer.BadParameter("expected rad or deg", param_hint="--angle-unit")
         model = _arm(arm)
         output = in_folder(output, "simulated.h5")
         inputs = [model.source, errors if Path(errors).is_file() else None]
-        guard([(output, SESSION_KIND)], inputs, force)
+        guard([(output, SIMULATED_SESSION_KIND)], inputs, force)
         if artefact not in ("board", "sphere"):
             raise typer.BadParameter("expected board or sphere", param_hint="--artefact")
         rng = np.random.default_rng(seed)
@@ -210,15 +211,25 @@ def simulate(
                                            noise=noise, seed=seed, angle_unit=angle_unit)
         truth = dataclasses.replace(truth, attrs={**(truth.attrs or {}), "tool_mm": list(true_arm.tool_mm),
                                                   "tip_diameter_mm": float(true_arm.tip_diameter_mm)})
-        write_session(output, session, truth, force=force, angle_unit=angle_unit, inputs=inputs)
+        write_session(output, session, truth, force=force, angle_unit=angle_unit, inputs=inputs,
+                      kind=SIMULATED_SESSION_KIND)
         _note(f"wrote {output}: {session.n_samples} samples, {len(places)} placement(s), "
                   f"{holes} holes, arm {model.name}, errors '{errors}'")
+
+
+def _is_file(path: Path) -> bool:
+    """Path.is_file, False for a path the system cannot even look up (a name too long, ...): the
+    reader that follows then says why in one paragraph."""
+    try:
+        return path.is_file()
+    except OSError:
+        return False
 
 
 def _simulate_sphere(output, model, table, errors, seed, angle_unit, diameter, u95, centers, k, noise, force,
                      inputs) -> None:
     from ccmma_cli.artefact import parse_center, simulate_sphere_session
-    from ccmma_cli.session import write_session
+    from ccmma_cli.session import SIMULATED_SESSION_KIND, write_session
     if diameter is None:
         raise ConfigError("a sphere session needs the sphere's diameter", field="--sphere-diameter-mm",
                           fix="give --sphere-diameter-mm D (ISO 10360-12 uses spheres of 10 to 50 mm)")
@@ -228,7 +239,8 @@ def _simulate_sphere(output, model, table, errors, seed, angle_unit, diameter, u
     session, truth = simulate_sphere_session(model, table, [parse_center(c) for c in centers], diameter_mm=diameter,
                                              points_per_sphere=k, u95_mm=u95, noise=noise, seed=seed,
                                              angle_unit=angle_unit)
-    write_session(output, session, truth, force=force, angle_unit=angle_unit, inputs=inputs)
+    write_session(output, session, truth, force=force, angle_unit=angle_unit, inputs=inputs,
+                  kind=SIMULATED_SESSION_KIND)
     _note(f"wrote {output}: {session.n_samples} probings of {len(centers)} sphere(s) of {diameter:g} mm, "
           f"arm {model.name} (tip {model.tip_diameter_mm:g} mm), errors '{errors}'")
 
@@ -248,7 +260,7 @@ def inspect(
     with _edge():
         from ccmma_cli.result import is_calibration_file
         from ccmma_cli.session import describe_session, read_session
-        if session.is_file() and is_calibration_file(session):
+        if _is_file(session) and is_calibration_file(session):
             _inspect_calibration(session, as_json)
             return
         s = read_session(session)
@@ -357,7 +369,7 @@ def calibrate(
         from ccmma_cli.atomic import guard
         from ccmma_cli.calibration import calibrate as run
         from ccmma_cli.result import CALIBRATION_KIND, default_name, output_paths, write_calibration
-        from ccmma_cli.session import pool_sessions, read_session, require_board
+        from ccmma_cli.session import pool_sessions, read_session, refuse_repeated_files, require_board
         from ccmma_cli.settings import load_optimizer
         if len(sessions) > 1 and output is None:
             raise typer.BadParameter("is required when more than one session is calibrated", param_hint="-o")
@@ -368,6 +380,7 @@ def calibrate(
         loaded = [read_session(p) for p in sessions]
         for one in loaded:
             require_board(one, "calibrate")
+        refuse_repeated_files(loaded)
         s = pool_sessions(loaded)
         model = _arm(arm or s.arm_name)
         cfg = load_optimizer(config)
@@ -509,7 +522,8 @@ def _check_angle_unit(angle_unit: str) -> None:
 def import_csv(
     log: Annotated[Path, typer.Argument(help="CSV log: a header (hole, [placement], [time], one column per "
                                              "joint named as in the arm config), one row per sample.")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="Session file to write (.h5).")],
+    # a str, not a Path: Path drops a trailing slash, and "-o FOLDER/" must mean a file inside FOLDER
+    output: Annotated[str, typer.Option("-o", "--output", help="Session file to write (.h5), or a folder for it.")],
     arm: Annotated[str, typer.Option(help="Arm config: a path or a name in configs/.")],
     angle_unit: Annotated[str, typer.Option(help="Unit of the revolute columns: rad or deg (prismatic: mm). "
                                                  "The session stores them in this unit.")] = "rad",
@@ -533,12 +547,12 @@ def import_csv(
     with _edge():
         from ccmma_cli.atomic import guard, in_folder
         from ccmma_cli.csvlog import read_csv_log, resolve_delimiter
-        from ccmma_cli.session import SESSION_KIND, write_session
+        from ccmma_cli.session import IMPORTED_SESSION_KIND, write_session
         _check_angle_unit(angle_unit)
         model = _arm(arm)
         output = in_folder(output, Path(log).stem + ".h5")
         inputs = [log, model.source]
-        guard([(output, SESSION_KIND)], inputs, force)
+        guard([(output, IMPORTED_SESSION_KIND)], inputs, force)
         if artefact == "sphere":
             from ccmma_cli.csvlog import read_sphere_csv_log
             if sphere_diameter_mm is None or sphere_u95_mm is None:
@@ -547,7 +561,7 @@ def import_csv(
                                   fix="give --sphere-diameter-mm D and --sphere-u95-mm U (mm, from the certificate)")
             s = read_sphere_csv_log(log, model, sphere_diameter_mm, sphere_u95_mm, angle_unit=angle_unit,
                                     delimiter=resolve_delimiter(delimiter, decimal), decimal=decimal)
-            write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs)
+            write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs, kind=IMPORTED_SESSION_KIND)
             _note(f"wrote {output}: {s.n_samples} probings of {len(np.unique(s.sphere_index))} sphere(s) of "
                   f"{s.sphere_diameter_mm:g} mm, arm {model.name}, angles in {angle_unit}")
             return
@@ -555,7 +569,7 @@ def import_csv(
             raise typer.BadParameter("expected board or sphere", param_hint="--artefact")
         s = read_csv_log(log, model, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
                          decimal=decimal, pitch_mm=pitch_mm, n_holes=holes, board_cte_per_K=board_cte)
-        write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs)
+        write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs, kind=IMPORTED_SESSION_KIND)
         _note(f"wrote {output}: {s.n_samples} samples, {len(np.unique(s.placement))} placement(s), "
                   f"{s.n_holes} holes at {s.pitch_mm:g} mm, arm {model.name}, angles in {angle_unit}")
 
@@ -567,8 +581,10 @@ def measure(
     calibration: Annotated[Path, typer.Argument(help="Calibration file (NAME.yaml or NAME.h5).")],
     log: Annotated[Path, typer.Argument(help="Readings: a session file (.h5) or a CSV log (columns named as "
                                              "the calibration's arm; hole, placement, time optional).")],
-    output: Annotated[Path, typer.Option("-o", "--output", help="Points file to write (CSV: sample, x_mm, "
-                                         "y_mm, z_mm and hole, placement, time where the log has them).")],
+    # a str, not a Path: Path drops a trailing slash, and "-o FOLDER/" must mean a file inside FOLDER
+    output: Annotated[str, typer.Option("-o", "--output", help="Points file to write (CSV: sample, x_mm, "
+                                        "y_mm, z_mm and hole, placement, time where the log has them), or a "
+                                        "folder for it.")],
     envelope: Annotated[bool, typer.Option("--envelope", help="Report the reach envelope (extent, convex "
                                                               "hull volume and area).")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
@@ -697,7 +713,7 @@ def probe(
         from ccmma_cli import probe as pq
         from ccmma_cli.atomic import guard
         from ccmma_cli.result import CALIBRATION_KIND, output_paths, read_calibration, write_probe_calibration
-        from ccmma_cli.session import read_session, require_board, session_sha256
+        from ccmma_cli.session import read_session, refuse_repeated_files, require_board, session_sha256
         from ccmma_cli.settings import load_optimizer
         from ccmma_cli.verify import check_arm
         yaml_path, h5_path = output_paths(output, default=Path(calibration).stem + ".probe")
@@ -708,6 +724,7 @@ def probe(
         for s in loaded:
             require_board(s, "probe")
             check_arm(cal, s)
+        refuse_repeated_files(loaded)
         ball = None if sphere is None else read_session(sphere)
         if ball is not None:
             check_arm(cal, ball)

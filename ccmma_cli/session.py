@@ -198,10 +198,15 @@ _FIX_CORRUPT = ("Check that the copy is complete (compare its size or SHA-256 wi
 
 def _existing_file(path: str) -> Path:
     p = Path(path)
-    if not p.exists():
+    try:
+        exists, is_file = p.exists(), p.is_file()
+    except OSError as exc:   # a name too long for the file system, a loop of links, ...
+        raise SessionError(f"cannot read it ({exc.strerror or exc})", path=path,
+                           fix="Check the path and permissions") from exc
+    if not exists:
         raise SessionError("the session file does not exist", path=path,
                            fix="Check the path; a session is an .h5 file written by ccmma")
-    if not p.is_file():
+    if not is_file:
         raise SessionError("expected a session file, found a directory or a special file", path=path,
                            fix="Give the path of the .h5 session file itself")
     return p
@@ -477,6 +482,21 @@ def require_board(session: Session, command: str = "calibrate") -> None:
                            f"session: {command} needs hole positions", path=session.source, field="/ attr artefact",
                            fix=f"give {command} a board session; sphere sessions are for 'ccmma accept' (P_SIZE, "
                                "P_FORM) and 'ccmma measure'")
+
+
+def refuse_repeated_files(sessions) -> None:
+    """The same file's bytes (one file given twice, or a copy of it) in one calibration would count
+    every sample twice: the degrees of freedom doubled and every stated uncertainty shrunk by
+    sqrt(2), with nothing new measured. For sessions read from files (Session.sha256 is of the
+    bytes read); a Session derived in memory keeps its file's hash, so pool_sessions itself does
+    not ask."""
+    seen: dict[str, str] = {}
+    for s in sessions:
+        if s.sha256 and s.sha256 in seen:
+            raise SessionError(f"this file has the same contents (SHA-256) as {seen[s.sha256]}, given before it: its "
+                               "samples would be counted twice", path=s.source, field="/",
+                               fix="give each session file once; a copy of a session is not a new session")
+        seen[s.sha256] = s.source
 
 
 def pool_sessions(sessions: list[Session]) -> Session:
@@ -873,13 +893,40 @@ def is_session_file(path: Path) -> bool:
 SESSION_KIND = Kind("ccmma session file", is_session_file)
 
 
+def _session_origin(path: Path) -> str | None:
+    """'simulated' (a /truth link), 'imported' (notes 'imported from ...', as import-csv writes),
+    'recorded' (any other ccmma session) or None (not a session). Only the link's presence is
+    looked at, never what /truth holds."""
+    try:
+        with h5py.File(path, "r") as f:
+            if _to_str(f.attrs.get("format")) != SESSION_FORMAT:
+                return None
+            if "truth" in f:
+                return "simulated"
+            notes = _to_str(f.attrs.get("notes"))
+            return "imported" if isinstance(notes, str) and notes.startswith("imported from ") else "recorded"
+    except Exception:  # noqa: BLE001 - anything unreadable is not a session
+        return None
+
+
+# What `simulate --force` and `import-csv --force` may replace: only what such a command makes again
+# from its inputs. A recorded session (from the arm's own software) is a measurement that exists
+# nowhere else, so no --force replaces it: the review found `simulate -o log.h5 --force` replacing
+# 100 measured samples with 6 simulated ones.
+SIMULATED_SESSION_KIND = Kind("session simulated by ccmma (with /truth)",
+                              lambda p: _session_origin(p) == "simulated")
+IMPORTED_SESSION_KIND = Kind("session written by ccmma simulate or import-csv",
+                             lambda p: _session_origin(p) in ("simulated", "imported"))
+
+
 def write_session(path: str | os.PathLike, session: Session, truth: Truth | None = None,
-                  force: bool = False, angle_unit: str = "rad", inputs=()) -> Path:
+                  force: bool = False, angle_unit: str = "rad", inputs=(), kind: Kind = SESSION_KIND) -> Path:
     """Write `session` (canonical mm / rad) as a `ccmma-session` v1 file, atomically.
 
     Revolute columns (units 'rad' or 'deg') are stored in `angle_unit`; prismatic stay mm.
     `truth` (simulated sessions only) goes to `/truth`. An existing file is replaced only with
-    force=True (else OutputError). Returns the path written."""
+    force=True (else OutputError), and then only a file of `kind` (the commands pass
+    SIMULATED_SESSION_KIND or IMPORTED_SESSION_KIND). Returns the path written."""
     target = str(path)
     if angle_unit not in ANGLE_UNITS:
         raise SessionError(f"expected an angle unit rad or deg, found {angle_unit!r}", path=target,
@@ -945,7 +992,7 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
             if converted is not None:
                 truth_attrs[str(key)] = converted
 
-    with atomic_output(path, SESSION_KIND, force, inputs) as tmp:
+    with atomic_output(path, kind, force, inputs) as tmp:
         # libver v110: checksummed object headers, so that most corruption is reported by HDF5 as
         # an error instead of being read as garbage; fixed-length string attributes: no global
         # heap, whose corruption made libhdf5 itself crash or hang (fuzzing, tests/test_fuzz.py)
@@ -993,6 +1040,23 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
 # --------------------------------------------------------------------------------------------
 # Inspection and provenance
 # --------------------------------------------------------------------------------------------
+
+def check_joint_units(session: Session, arm) -> None:
+    """Refuse a reading column whose unit contradicts the arm's joint type: an angle unit on a
+    prismatic joint, or mm on a revolute one. The column would be converted as the wrong kind (or
+    its range test skipped), and the fit returns a wrong table that passes every plausibility
+    check: a z column declared deg gave alpha2 = 5e-5 against a true 3.05e-3, with all six checks
+    passed. For a session whose column count matches the arm."""
+    for j, unit in enumerate(session.units[:arm.n_joints]):
+        kind = "revolute" if unit in ANGLE_UNITS else "prismatic"
+        if arm.joint_types[j] != kind:
+            want = "'rad' or 'deg'" if arm.joint_types[j] == "revolute" else "'mm'"
+            raise SessionError(f"column {j + 1} is declared {unit!r}, a {kind} unit, but joint {j + 1} "
+                               f"({arm.joint_names[j]}) of the arm '{arm.name}' is {arm.joint_types[j]}",
+                               path=session.source, field=f"/readings attr units[{j}]",
+                               fix=f"declare the unit the column was logged in ({want} for this joint); if the "
+                                   "columns are not in the order of the arm's joints, write them in that order")
+
 
 def range_warnings(session: Session, arm) -> list[str]:
     """One line per joint with readings outside the arm config's range (a count, the range in

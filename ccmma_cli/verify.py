@@ -17,7 +17,7 @@ import numpy as np
 from ccmma_cli.arm import finite_float, load_yaml, short_repr
 from ccmma_cli.design import ErrorStats
 from ccmma_cli.errors import CalibrationError, ConfigError
-from ccmma_cli.session import Session, read_session, require_board
+from ccmma_cli.session import Session, check_joint_units, read_session, require_board
 from ccmma_cli.thermal import log_policy
 
 if TYPE_CHECKING:     # at run time imported where used: `report` reads these tables without the kernels
@@ -102,7 +102,8 @@ def check_arm(cal: CalibrationModel, session: Session) -> None:
         raise CalibrationError(
             f"the calibration is for arm '{cal.arm.name}' ({cal.arm.n_joints} joints) but the session was "
             f"recorded with arm '{session.arm_name}' ({session.n_joints} reading columns)", path=session.source,
-            field="/ attr arm", fix="verify each session with a calibration of its own arm")
+            field="/ attr arm", fix="use a calibration of the arm the session was recorded with")
+    check_joint_units(session, cal.arm)
 
 
 def verify_session(cal: CalibrationModel, session: Session, uncertainty: bool = False, draws: int = 10_000,

@@ -1,0 +1,160 @@
+"""Inputs that used to give a wrong result or lose a file, found by the second trust review: each
+test names the finding it guards in its first line."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import yaml
+from cliutil import assert_refused, run
+
+from ccmma_cli.arm import load_arm
+from ccmma_cli.csvlog import write_csv_log
+from ccmma_cli.session import read_session
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "sample_sessions" / "paper-table2.h5"
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("lab")
+    shutil.copyfile(PAPER, d / "s.h5")
+    assert run("calibrate", d / "s.h5", "-o", d / "C", "-q").exit_code == 0
+    write_csv_log(d / "log.csv", read_session(PAPER), load_arm("ccmma-4dof"), angle_unit="deg")
+    return d
+
+
+@pytest.fixture()
+def work(lab, tmp_path) -> Path:
+    d = tmp_path / "work"
+    shutil.copytree(lab, d)
+    return d
+
+
+def _set_units(src: Path, dst: Path, units: list[str]) -> Path:
+    shutil.copyfile(src, dst)
+    with h5py.File(dst, "r+") as f:
+        f["readings"].attrs["units"] = units
+    return dst
+
+
+def _recorded(src: Path, dst: Path) -> Path:
+    """A session as the arm's own software would record it: no /truth, no import note."""
+    shutil.copyfile(src, dst)
+    with h5py.File(dst, "r+") as f:
+        del f["truth"]
+        if "notes" in f.attrs:
+            del f.attrs["notes"]
+    return dst
+
+
+# ------------------------------------------------------------------------------- files never lost
+
+@pytest.mark.parametrize("command", ["simulate", "import-csv", "measure"])
+def test_trailing_slash_means_a_folder_not_a_file_of_that_name(work, command):
+    """`-o NAME/` was typed as a Path, which drops the slash: `simulate -o sess/ --force` replaced
+    the file `sess`, and `measure -o results/` wrote a file called `results`."""
+    shutil.copyfile(work / "s.h5", work / "sess")
+    before = digest(work / "sess")
+    args = {"simulate": ["simulate", "--poses-per-hole", 3, "--holes", 2],
+            "import-csv": ["import-csv", work / "log.csv", "--arm", "ccmma-4dof", "--angle-unit", "deg"],
+            "measure": ["measure", work / "C.yaml", work / "s.h5"]}[command]
+    r = run(*args, "-o", f"{work / 'sess'}/", "--force", "-q")
+    assert r.exit_code == 2, r.output
+    assert digest(work / "sess") == before
+    r = run(*args, "-o", f"{work / 'results'}/", "-q")
+    assert r.exit_code == 2, r.output
+    assert not (work / "results").exists()
+    (work / "out").mkdir()
+    r = run(*args, "-o", f"{work / 'out'}/", "-q")
+    assert r.exit_code == 0, r.output
+    assert len(list((work / "out").iterdir())) == 1
+
+
+def test_simulate_force_never_replaces_a_recorded_or_imported_session(work):
+    """`simulate -o log.h5 --force` replaced 100 measured samples with 6 simulated ones: any ccmma
+    session counted as simulate's own output."""
+    small = ["simulate", "--poses-per-hole", 3, "--holes", 2, "--force", "-q"]
+    rec = _recorded(work / "s.h5", work / "rec.h5")
+    assert run("import-csv", work / "log.csv", "--arm", "ccmma-4dof", "--angle-unit", "deg",
+               "-o", work / "imp.h5", "-q").exit_code == 0
+    for target in (rec, work / "imp.h5"):
+        before = digest(target)
+        assert_refused(run(*small, "-o", target), "is not a session simulated by ccmma")
+        assert digest(target) == before
+    assert run(*small, "-o", work / "s.h5").exit_code == 0       # a simulated one: simulate's own kind
+    assert digest(work / "s.h5") != digest(PAPER)
+
+
+def test_import_csv_force_never_replaces_a_recorded_session(work):
+    """The same for import-csv: it may replace what simulate or import-csv wrote, not a recording."""
+    imp = ["import-csv", work / "log.csv", "--arm", "ccmma-4dof", "--angle-unit", "deg", "--force", "-q"]
+    rec = _recorded(work / "s.h5", work / "rec.h5")
+    before = digest(rec)
+    assert_refused(run(*imp, "-o", rec), "is not a session written by ccmma simulate or import-csv")
+    assert digest(rec) == before
+    assert run(*imp, "-o", work / "s.h5").exit_code == 0
+    assert run(*imp, "-o", work / "s.h5").exit_code == 0          # and again over its own output
+
+
+def test_a_name_too_long_is_an_error_not_a_traceback(work):
+    """`inspect <300 characters>.h5` ended in a traceback (ENAMETOOLONG from Path.is_file)."""
+    assert_refused(run("inspect", work / ("a" * 300 + ".h5")), "cannot read it", "File name too long")
+
+
+# ----------------------------------------------------------------------------- silent wrong results
+
+def test_a_unit_that_contradicts_the_joint_type_is_refused(work):
+    """A prismatic z column declared deg was converted by pi/180 and the fit returned a wrong table
+    (alpha2 5e-5 against 3.05e-3) with every check passed; mm on a revolute column skipped the
+    2 pi test."""
+    bad = _set_units(work / "s.h5", work / "zdeg.h5", ["deg", "rad", "rad", "rad"])
+    assert_refused(run("calibrate", bad, "-o", work / "Z", "-q"), "column 1 is declared 'deg'", "prismatic",
+                   "/readings attr units[0]")
+    assert not (work / "Z.yaml").exists()
+    assert_refused(run("verify", work / "C.yaml", bad), "/readings attr units[0]")
+    mm = _set_units(work / "s.h5", work / "mm.h5", ["mm", "mm", "rad", "rad"])
+    assert_refused(run("calibrate", mm, "-o", work / "M", "-q"), "column 2 is declared 'mm'", "revolute",
+                   "/readings attr units[1]")
+    assert_refused(run("measure", work / "C.yaml", mm, "-o", work / "p.csv"), "/readings attr units[1]")
+    ok = _set_units(work / "s.h5", work / "ok.h5", ["mm", "rad", "rad", "rad"])   # as written: accepted
+    assert run("verify", work / "C.yaml", ok).exit_code == 0
+
+
+def test_the_same_session_twice_is_refused(work):
+    """`calibrate s.h5 s.h5` (or a copy) counted every sample twice: degrees of freedom 1470 -> 2970
+    and every stated uncertainty shrunk by sqrt(2), with no warning."""
+    shutil.copyfile(work / "s.h5", work / "copy.h5")
+    for second in (work / "s.h5", work / "copy.h5"):
+        assert_refused(run("calibrate", work / "s.h5", second, "-o", work / "T", "-q"),
+                       "same contents (SHA-256)", "counted twice")
+    assert not (work / "T.yaml").exists()
+    other = work / "other.h5"
+    assert run("simulate", "-o", other, "--seed", 3, "--poses-per-hole", 10, "-q").exit_code == 0
+    assert run("calibrate", work / "s.h5", other, "-o", work / "T", "-q").exit_code == 0
+
+
+def test_reaching_the_rejection_limit_is_a_warning(work):
+    """With 20 % slipped samples the rejection stopped at its 5 % limit and said so only in the
+    optimizer's notes; the result looked like any other."""
+    dirty = work / "dirty.h5"
+    assert run("simulate", "-o", dirty, "--outliers", 0.2, "--poses-per-hole", 20, "-q").exit_code == 0
+    r = run("calibrate", dirty, "-o", work / "D", "-q")
+    assert r.exit_code in (0, 1), r.output
+    doc = yaml.safe_load((work / "D.yaml").read_text())
+    limit = [w for w in doc["warnings"] if "stopped at its limit" in w]
+    assert len(limit) == 1 and "warning: outlier rejection stopped at its limit" in " ".join(r.output.split())
+    assert not any("stopped at its limit" in n for n in doc["optimizer"]["notes"])
+    clean = yaml.safe_load((work / "C.yaml").read_text())
+    assert not any("stopped at its limit" in w for w in clean["warnings"])
+    assert np.isfinite(doc["stats"]["after"]["position"]["mean"])
