@@ -4,7 +4,12 @@ specification's MPE with its test uncertainty (ISO 14253-1 guarded acceptance, s
 
 Every number is of calibrated single probings: the calibration's errors applied to each sample's
 readings (kinematics.positions); nothing is averaged except where the test defines a centroid
-(L_DIA) or a fitted sphere (P_SIZE, P_FORM)."""
+(L_DIA) or a fitted sphere (P_SIZE, P_FORM).
+
+The sessions are held out from the calibration, and that is enforced: a session whose SHA-256 is
+one the calibration was fitted to (its sessions, and a qualified probe's) is refused. On its own
+session a calibration meets the data it was fitted to, and a CONFORMS from it says nothing of the
+arm."""
 
 from __future__ import annotations
 
@@ -12,13 +17,54 @@ import numpy as np
 
 from ccmma_cli import kinematics
 from ccmma_cli.artefact import fit_sphere
-from ccmma_cli.errors import ConfigError
+from ccmma_cli.errors import ConfigError, SessionError
 from ccmma_cli.groups import unique_ints
 from ccmma_cli.result import CalibrationModel
 from ccmma_cli.session import Session
 from ccmma_cli.spec import Spec, decide, overall
 from ccmma_cli.thermal import Scales, log_policy
 from ccmma_cli.verify import check_arm
+
+
+class NotHeldOutError(SessionError):
+    """An acceptance session is one the calibration was fitted to (exit 2, like every input error)."""
+
+
+def fitted_sessions(cal: CalibrationModel) -> dict[str, tuple[str, str]]:
+    """SHA-256 -> (path, what it was fitted for) of every session file the calibration was fitted
+    to: the calibration's own (`session.sha256`, `session.files`) and, for a calibration from
+    `ccmma probe`, the probe's (`probe.sessions`: the tip offset was fitted to them;
+    `probe.tip.session`: the tip diameter was). Empty hashes (several files pooled, or a session
+    never read from a file) are left out."""
+    doc = cal.document
+    s = doc.get("session") or {}
+    pr = doc.get("probe") or {}
+    entries = [(e, "a session of the arm's calibration") for e in (s, *(s.get("files") or []))]
+    entries += [(e, "a session the probe's tip offset was fitted to") for e in pr.get("sessions") or []]
+    entries += [((pr.get("tip") or {}).get("session"), "the session the probe's tip diameter was fitted to")]
+    out = {}
+    for entry, role in entries:
+        if isinstance(entry, dict) and isinstance(entry.get("sha256"), str) and entry["sha256"]:
+            out.setdefault(entry["sha256"], (str(entry.get("path") or s.get("path") or ""), role))
+    return out
+
+
+def require_held_out(cal: CalibrationModel, sessions: list[Session]) -> None:
+    """Refuse a session the calibration was fitted to (docs/METROLOGY.md, "Acceptance tests"): the
+    same bytes under any name."""
+    from pathlib import Path
+    fitted = fitted_sessions(cal)
+    for s in sessions:
+        if s.sha256 and s.sha256 in fitted:
+            was, role = fitted[s.sha256]
+            # a copy under another name is the same data: say where the calibration read it
+            named = f", recorded there as {was}" if was and Path(was).resolve() != Path(s.source).resolve() else ""
+            raise NotHeldOutError(
+                f"this session is one the calibration {cal.source} was fitted to (its SHA-256 is that of {role}"
+                f"{named}). Acceptance tests need sessions held out from the calibration: on its own data a "
+                "calibration meets what it was fitted to, which says nothing of the arm",
+                path=s.source, fix="give sessions recorded apart from the calibration; `ccmma verify` reports on "
+                "the calibration's own session")
 
 
 def parse_pairs(text: str | None) -> list[tuple[int, int]] | None:
@@ -134,10 +180,13 @@ def sphere_rows(cal: CalibrationModel, session: Session, spec: Spec) -> list[dic
 
 
 def accept(cal: CalibrationModel, sessions: list[Session], spec: Spec, pairs=None) -> dict:
-    """The METROLOGY §3 document: {"decision": D, "tests": [row, ...]}."""
-    rows = []
+    """The METROLOGY §3 document: {"decision": D, "tests": [row, ...]}. Refused (NotHeldOutError)
+    when a session is one the calibration was fitted to."""
     for s in sessions:
         check_arm(cal, s)
+    require_held_out(cal, sessions)
+    rows = []
+    for s in sessions:
         rows += sphere_rows(cal, s, spec) if s.artefact == "sphere" else board_rows(cal, s, spec, pairs)
     return {"decision": overall(r["decision"] for r in rows), "tests": rows}
 

@@ -738,6 +738,9 @@ def probe(
         else:
             render.probe(doc)
         _note(f"wrote {yaml_path} and {h5_path}")
+        if doc.get("plausible") is False:
+            render.implausible(doc)
+            raise typer.Exit(1)
 
 
 # ------------------------------------------------------------------------------------ report

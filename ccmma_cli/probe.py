@@ -12,6 +12,21 @@ needed) with the optimizer config's tolerance; a component beyond the rank keeps
 calibration had, with the reason. On an arm whose joints all turn about parallel axes, the last
 frame's z axis keeps one direction in every pose, so the offset along it moves every point by the
 same vector: no hole, and no distance, can see it.
+
+Plausibility, as calibrate's (checks.py): a least-squares fit of three numbers always returns
+three numbers. Radians imported as degrees gave tool_x = +9.9 m with every hole a metre wide, and
+another arm's session under this arm's name made the holes wider than before the fit; both were
+written as a success. `plausibility` checks what the fit found against what an arm can do, and
+`write_probe_calibration` records the checks (names `probe_...`) in the calibration's `checks`,
+so that one that fails makes the file IMPLAUSIBLE and every later command refuses it:
+- `probe_improved`: the fit must not leave the holes scattering more than before: the within-hole
+  scatter after over before at most 1, unless before already is at the calibration's noise (a
+  probe that was right to start with can only move within the noise).
+- `probe_scatter`: after the fit the holes scatter like the calibration's own holes: a new probe
+  in the same arm's joints and a board's holes adds no noise of its own beyond its lever on the
+  encoders, so the within-hole scatter per coordinate over the calibration's `residual_scatter_mm`
+  stays within the chi-square bound of its degrees of freedom (p = 1e-6, as hole_scatter) times 2.
+- `probe_offset_change`: the tip offset moves by at most half the arm's reach.
 """
 
 from __future__ import annotations
@@ -22,11 +37,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from ccmma_cli.arm import ArmModel
+from ccmma_cli.checks import NARROW_SPAN_DEG, SCATTER_P, Check, chi2_upper
 from ccmma_cli.design import Design, make_design
 from ccmma_cli.errors import CalibrationError
 from ccmma_cli.kinematics import positions_population
 
 COMPONENTS = ("tool_x", "tool_y", "tool_z")
+CHECK_PREFIX = "probe_"         # the probe's checks among the calibration's `checks`
+# The seating scatter belongs to the board's holes and the needle, the encoder noise to the arm: a
+# new probe in the same holes adds only its lever's share of the encoder noise (1e-5 rad x 500 mm
+# = 5 um against the ~15 um of seating) and another day's seating. Twice the calibration's scatter
+# (four times its variance) is beyond both; a wrong angle unit or another arm's session leave the
+# holes hundreds of times wider. The chi-square factor on top is the sampling spread of a short
+# probe session (one hole of 30 samples: 1.38x in RMS at p = 1e-6).
+PROBE_SCATTER_ALLOWANCE = 2.0
+# Styli and extensions of articulated arms are tens to a few hundred mm long, a small part of a
+# reach of 1-2 m (the 6-axis test's 182.5 mm stylus moves the tip by 0.14 of the reach). A tip
+# moved by more than half the reach is no probe such an arm carries: it is a fit gone astray.
+PROBE_OFFSET_LIMIT = 0.5        # of the arm's reach (ArmModel.reach_mm, with the previous probe)
 
 
 def frames(arm: ArmModel, errors: np.ndarray, readings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -55,6 +83,12 @@ class ProbeFit:
     objective_after: float
     iterations: int
     dof: int
+    # within-hole scatter per coordinate, sqrt(sum |p - c|^2 / (3N - 3G)), as the calibration's
+    # residual_scatter_mm is defined, at the previous tool and at the fitted one
+    scatter_before_mm: float
+    scatter_after_mm: float
+    scatter_dof: int                    # 3N - 3G
+    revolute_span_deg: float | None     # largest span of a revolute joint's readings (None: no revolute joint)
 
 
 def _residuals(origin, rotation, design: Design, t: np.ndarray):
@@ -77,6 +111,13 @@ def _residuals(origin, rotation, design: Design, t: np.ndarray):
     r = np.concatenate([e.ravel(), ell])
     J = np.concatenate([Je.reshape(-1, 3), Jl], axis=0)
     return r, J, p, c
+
+
+def _scatter_mm(p: np.ndarray, centroids: np.ndarray, design: Design) -> tuple[float, int]:
+    """sqrt(sum |p_r - c_g|^2 / (3N - 3G)) and 3N - 3G: residual_scatter_mm's definition."""
+    nu = 3 * design.order.size - 3 * design.n_groups
+    ss = float(np.sum((p - centroids[design.labels]) ** 2))
+    return (float(np.sqrt(ss / nu)) if nu > 0 else float("nan")), int(nu)
 
 
 def ldia_table(p: np.ndarray, centroids: np.ndarray, design: Design) -> list[dict]:
@@ -154,10 +195,16 @@ def qualify(arm: ArmModel, errors: np.ndarray, readings: np.ndarray, hole: np.nd
     fixed = tuple(COMPONENTS[k] for k in range(3) if k not in free)
     reasons = {COMPONENTS[k]: _reason(k, rotation, J0, free, strength[COMPONENTS[k]], tolerance)
                for k in range(3) if k not in free}
+    s_before, nu = _scatter_mm(p0, c0, design)
+    s_after, _ = _scatter_mm(p, c, design)
+    rev = np.asarray(arm.revolute)
+    span = (float(np.rad2deg(np.max(readings[:, rev].max(axis=0) - readings[:, rev].min(axis=0))))
+            if rev.any() and readings.size else None)
     return ProbeFit(tool_mm=t, uncertainty_mm={COMPONENTS[k]: float(s) for k, s in zip(free, sigma, strict=True)},
                     identified=tuple(COMPONENTS[k] for k in free), fixed=fixed, reasons=reasons, strength=strength,
                     ldia_before_mm=ldia_table(p0, c0, design), ldia_after_mm=ldia_table(p, c, design),
-                    objective_before=float(r0 @ r0), objective_after=F, iterations=it, dof=dof)
+                    objective_before=float(r0 @ r0), objective_after=F, iterations=it, dof=dof,
+                    scatter_before_mm=s_before, scatter_after_mm=s_after, scatter_dof=nu, revolute_span_deg=span)
 
 
 def qualify_sessions(arm: ArmModel, errors: np.ndarray, sessions, tolerance: float) -> ProbeFit:
@@ -193,10 +240,77 @@ def probe_document(fit: ProbeFit, previous_tool_mm, calibration_path: str, calib
         "objective_before": fit.objective_before,
         "objective_after": fit.objective_after,
         "degrees_of_freedom": fit.dof,
+        "scatter": {"before_mm": fit.scatter_before_mm, "after_mm": fit.scatter_after_mm,
+                    "degrees_of_freedom": fit.scatter_dof},
+        "revolute_span_deg": fit.revolute_span_deg,
         "calibration": {"path": str(Path(calibration_path).resolve()), "sha256": calibration_sha256},
         "sessions": [{"path": str(Path(s.source).resolve()), "sha256": s.sha256, "samples": s.n_samples}
                      for s in sessions],
     }
+
+
+def _known_scatter(value) -> float | None:
+    """The calibration's residual_scatter_mm when it is a usable number (a file written before it was
+    recorded, or one without degrees of freedom, has none)."""
+    if isinstance(value, int | float) and not isinstance(value, bool) and np.isfinite(value) and value > 0:
+        return float(value)
+    return None
+
+
+def plausibility(probe_doc: dict, arm: ArmModel, residual_scatter_mm) -> tuple[Check, ...]:
+    """The probe fit's checks (module doc), in a fixed order, from the `probe` mapping of
+    `probe_document`, the calibration's arm (with the previous probe) and its residual scatter."""
+    sc = probe_doc["scatter"]
+    before, after, nu = float(sc["before_mm"]), float(sc["after_mm"]), int(sc["degrees_of_freedom"])
+    s_cal = _known_scatter(residual_scatter_mm)
+    # sqrt of the chi-square(nu) 1 - p quantile over nu: how much wider a session of nu degrees of
+    # freedom can scatter than its noise by chance alone
+    sampling = float(np.sqrt(chi2_upper(nu, SCATTER_P) / nu)) if nu > 0 else float("inf")
+    scatter_limit = PROBE_SCATTER_ALLOWANCE * sampling
+    if s_cal is None:
+        scatter = Check(f"{CHECK_PREFIX}scatter", float("nan"), scatter_limit, True,
+                        "not compared: the calibration records no residual_scatter_mm")
+    else:
+        value = after / s_cal
+        scatter = Check(f"{CHECK_PREFIX}scatter", value, scatter_limit, bool(value <= scatter_limit),
+                        f"within-hole scatter per coordinate after the probe fit over the calibration's residual "
+                        f"scatter ({s_cal:.4g} mm), at most {PROBE_SCATTER_ALLOWANCE:g} x the chi-square "
+                        f"1 - {SCATTER_P:g} bound of its {nu} degrees of freedom")
+    ratio = after / before if before > 0 else (0.0 if after == 0 else float("inf"))
+    # a session probed with a tip that was right already starts at the noise: the fit, which also
+    # meets the distances, may then leave the holes a hair wider (1.003x measured), which is no fault
+    at_noise = s_cal is not None and before <= scatter_limit * s_cal
+    improved = Check(f"{CHECK_PREFIX}improved", ratio, 1.0, bool(ratio <= 1.0 or at_noise),
+                     "within-hole scatter after the probe fit / before, at most 1"
+                     + (" (not required: before was already within probe_scatter's bound)" if at_noise else ""))
+    change = float(np.linalg.norm(np.asarray(probe_doc["tool_mm"], float)
+                                  - np.asarray(probe_doc["previous_tool_mm"], float)))
+    offset = change / arm.reach_mm
+    moved = Check(f"{CHECK_PREFIX}offset_change", offset, PROBE_OFFSET_LIMIT, bool(offset <= PROBE_OFFSET_LIMIT),
+                  f"change of the tip offset ({change:.4g} mm) over the arm's reach ({arm.reach_mm:.4g} mm), at most")
+    return improved, scatter, moved
+
+
+def likely_causes(checks, probe_doc: dict) -> list[str]:
+    """Sentences that name what most probably went wrong with the probe session, for failed checks."""
+    failed = {c.name for c in checks if not c.passed}
+    if not failed:
+        return []
+    causes = []
+    span = probe_doc.get("revolute_span_deg")
+    if span is not None and span < NARROW_SPAN_DEG:
+        causes.append(f"angle unit: the probe session's revolute readings span at most {span:.2f} deg, far less than "
+                      "probing a hole from many articulations turns the joints; were radians imported as degrees? "
+                      "Import the log again with the right --angle-unit")
+    if not causes:
+        sc = probe_doc["scatter"]
+        causes.append(f"the probe session does not fit this calibration's arm: its holes scatter "
+                      f"{sc['after_mm']:.4g} mm per coordinate with the best tip offset. Is it a session of another "
+                      "arm under this arm's name, of this arm changed since its calibration (a joint or link "
+                      "replaced), or with wrong hole or placement labels? Check it with 'ccmma inspect', and "
+                      "'ccmma verify' a session of the old probe to see whether the arm still matches its "
+                      "calibration")
+    return causes
 
 
 def tip_diameter(arm: ArmModel, errors: np.ndarray, sphere_session) -> dict:

@@ -242,6 +242,11 @@ def probe(doc: dict) -> None:
         t.add_row(Path(r["session"]).name, str(r["placement"]), str(r["hole"]), str(r["samples"]),
                   fmt(r["before_mm"]), fmt(r["after_mm"]))
     out.print(t)
+    # the probe fit's own checks (probe.plausibility); a failure is shown loudly by `implausible`
+    mine = [c for c in doc.get("checks") or [] if str(c.get("name", "")).startswith("probe_")]
+    if mine:
+        out.print(f"probe plausibility checks: {sum(c['verdict'] == 'pass' for c in mine)} of {len(mine)} passed ("
+                  + ", ".join(f"{c['name']} {c['value']:.3g}, limit {c['limit']:.3g}" for c in mine) + ")")
 
 
 def plan(rep: dict) -> None:

@@ -354,12 +354,43 @@ def read_calibration(path: str | os.PathLike, allow_implausible: bool = False) -
     return cal
 
 
+def _record_probe_checks(doc: dict, base: CalibrationModel) -> None:
+    """The probe fit's plausibility checks (probe.plausibility) into `doc`, the new calibration:
+    appended to the arm's `checks`, `plausible` false when one fails and the likely causes added, so
+    that every later command refuses a calibration whose probe is implausible as it refuses one
+    whose arm is (read_calibration decides on `plausible`). The probe's causes are also kept under
+    `probe.likely_causes`: a probe qualified on a calibration that itself came from `ccmma probe`
+    replaces that probe's checks and causes rather than adding to them."""
+    from ccmma_cli import probe
+    checks = probe.plausibility(doc["probe"], base.arm, base.document.get("residual_scatter_mm"))
+    causes = probe.likely_causes(checks, doc["probe"])
+    old = base.document.get("checks") or []
+    arm_checks = [c for c in old if not str(c.get("name", "")).startswith(probe.CHECK_PREFIX)]
+    plausible = base.document.get("plausible")
+    if len(arm_checks) < len(old):
+        # the base's verdict included its own probe's checks: the arm's part is its own checks'
+        plausible = all(c.get("verdict") == "pass" for c in arm_checks)
+    previous_causes = (base.document.get("probe") or {}).get("likely_causes") or []
+    arm_causes = [c for c in base.document.get("likely_causes") or [] if c not in previous_causes]
+    doc["checks"] = plain([*arm_checks, *(c.to_dict() for c in checks)])
+    if not all(c.passed for c in checks):
+        plausible = False
+    # a file from before the checks existed (no key) stays without one when the probe passes: its
+    # arm was never checked, and the probe's checks do not vouch for it
+    if plausible is not None or "plausible" in base.document:
+        doc["plausible"] = plausible
+    doc["likely_causes"] = [*arm_causes, *causes]
+    doc["probe"]["likely_causes"] = list(causes)
+
+
 def write_probe_calibration(name: str | os.PathLike, base: CalibrationModel, probe_doc: dict, force: bool = False,
                             inputs=(), command: list[str] | None = None) -> tuple[Path, Path, dict]:
     """A calibration pair for a new probe on a calibrated arm: the base calibration's document and
-    arrays as they were (its errors, statistics and checks are the arm's), with `arm_config.tool_mm`
-    replaced by the qualified probe and a `probe` mapping (docs/FORMATS.md §7.1). NAME.h5 is a copy
-    of the base's NAME.h5 with the new document."""
+    arrays as they were (its errors and statistics are the arm's), with `arm_config.tool_mm`
+    replaced by the qualified probe, a `probe` mapping (docs/FORMATS.md §7.1), and the probe fit's
+    own plausibility checks (`probe_...`) added to the arm's `checks`: `plausible` is false when
+    one fails (`_record_probe_checks`). NAME.h5 is a copy of the base's NAME.h5 with the new
+    document."""
     import copy
     base_yaml, base_h5 = output_paths(Path(base.source).with_suffix(""))
     if not base_h5.is_file():
@@ -372,6 +403,7 @@ def write_probe_calibration(name: str | os.PathLike, base: CalibrationModel, pro
     if "tip" in probe_doc:
         doc["arm_config"]["tip_diameter_mm"] = float(probe_doc["tip"]["tip_diameter_mm"])
     doc["probe"] = plain(probe_doc)
+    _record_probe_checks(doc, base)
     import numba
     doc["run"] = plain({"created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
                         "command": " ".join(command if command is not None else sys.argv),

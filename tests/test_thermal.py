@@ -260,6 +260,9 @@ def shop_floor(tmp_path_factory):
     sims = {"cold": ["--seed", "3"], "held": ["--seed", "11"],
             "warm": ["--seed", "3", "--board-temperature-C", "26", "--board-cte", "11.5e-6",
                      "--arm-temperature-C", "26"],
+            # warm like "warm", but held out from its calibration: what accept needs
+            "warm2": ["--seed", "5", "--board-temperature-C", "26", "--board-cte", "11.5e-6",
+                      "--arm-temperature-C", "26"],
             "drift": ["--seed", "4", "--board-temperature-C", "20", "--board-cte", "11.5e-6",
                       "--arm-temperature-C", "20:28"]}
     for name, args in sims.items():
@@ -417,12 +420,12 @@ def test_arm_temperatures_without_coefficients_are_not_ignored_silently(tmp_path
 
 
 def test_acceptance_lengths_apply_the_sessions_temperatures(shop_floor):
-    """E_UNI on the warm session itself: with its temperatures (board and arm at 26 °C) the 900 mm
+    """E_UNI on a held-out warm session: with its temperatures (board and arm at 26 °C) the 900 mm
     pair is as good as on the 20 °C held-out session; the same readings without their temperatures
     carry the expansion as a length error."""
     import json
     d = shop_floor["dir"]
-    s = read_session(d / "warm.h5")
+    s = read_session(d / "warm2.h5")
     write_session(d / "warm-bare.h5", dataclasses.replace(s, arm_temperature_C=None, board_temperature_C=None,
                                                           board_cte_per_K=None))
     spec = ROOT / "configs" / "spec-example.yaml"
@@ -432,7 +435,7 @@ def test_acceptance_lengths_apply_the_sessions_temperatures(shop_floor):
         assert r.exit_code in (0, 1), r.output
         return {tuple(t["holes"]): t["value_um"] for t in json.loads(r.stdout)["tests"] if t["test"] == "E_UNI"}
 
-    warm, held, bare = e_uni("warm.h5"), e_uni("held.h5"), e_uni("warm-bare.h5")
+    warm, held, bare = e_uni("warm2.h5"), e_uni("held.h5"), e_uni("warm-bare.h5")
     print("E_UNI (0, 9) µm: warm", warm[(0, 9)], "held-out", held[(0, 9)], "without temperatures", bare[(0, 9)])
     assert warm[(0, 9)] <= 1.2 * held[(0, 9)]
     assert bare[(0, 9)] >= warm[(0, 9)] + 40.0
