@@ -277,7 +277,12 @@ def config_dirs() -> list[Path]:
     env = os.environ.get("CCMMA_CONFIG_DIR")
     if env:
         dirs.append(Path(env))
-    dirs.append(Path.cwd() / "configs")
+    try:
+        here = Path.cwd()
+    except FileNotFoundError as exc:     # the shell's folder was deleted (or moved) under it
+        raise ConfigError("the current folder no longer exists (it was deleted or moved after the shell "
+                          "entered it)", path=".", fix="cd to an existing folder and run again") from exc
+    dirs.append(here / "configs")
     dirs.append(Path(__file__).resolve().parent.parent / "configs")
     seen, out = set(), []
     for d in dirs:

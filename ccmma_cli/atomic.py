@@ -7,9 +7,12 @@ previous output of the same kind (a `Kind` knows how to recognise its own files)
 given as an existing folder means "write the default name inside it" (`in_folder`).
 
 Writes go to a temporary file beside the target (its name carries the writer's PID), are flushed,
-fsynced and renamed into place with os.replace. A temporary file whose process is gone (a
-SIGKILL, a power cut) is removed by the next run that writes into the same folder. Every OSError
-while writing (ENOSPC, EROFS, EISDIR, EACCES, ...) becomes one OutputError naming the output.
+fsynced and committed: a new output (no --force) by os.link, which fails if the name was taken
+meanwhile, so two runs never overwrite each other's output; a --force output by os.replace. A
+temporary file whose process is gone (a SIGKILL, a power cut) is removed by the next run that
+writes into the same folder, and a folder moved aside for a replacement is put back when its
+name is still free. Every OSError while writing (ENOSPC, EROFS, EISDIR, EACCES, ...) becomes one
+OutputError naming the output; so does a path that cannot even be looked at (a name too long).
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ from ccmma_cli.errors import OutputError
 TEMP_PREFIX = ".ccmma-tmp-"
 # .ccmma-tmp-<pid>-<random>[.suffix]: the PID tells a later run whether the writer is still alive
 _TEMP_NAME = re.compile(r"^\.ccmma-tmp-(\d+)-")
+# .ccmma-tmp-<pid>-old-<random>/NAME: a folder NAME moved aside while its replacement is renamed in
+OLD_TAG = "old-"
 
 
 @dataclass(frozen=True)
@@ -54,10 +59,35 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def _restore_old(entry: Path, is_ours: Callable[[Path], bool] | None) -> bool:
+    """A `.ccmma-tmp-<pid>-old-*` holder of a killed run: the folder it holds is put back under its
+    own name when that name is free (the run died between moving it aside and renaming its
+    replacement in: it is the only copy), deleted when the replacement is in place and `is_ours`
+    says it is ccmma's, else left alone. True when the holder is gone."""
+    children = list(entry.iterdir())
+    if not children:
+        entry.rmdir()
+        return True
+    if len(children) != 1 or children[0].is_symlink() or not children[0].is_dir():
+        return False
+    child = children[0]
+    target = entry.parent / child.name
+    if not os.path.lexists(target):
+        os.rename(child, target)
+    elif is_ours is not None and is_ours(child):
+        shutil.rmtree(child)
+    else:
+        return False
+    entry.rmdir()
+    return True
+
+
 def remove_stale_temps(folder: Path, is_ours: Callable[[Path], bool] | None = None) -> list[Path]:
     """Remove the temporary files (and report folders in the making) that a writer left in
     `folder` when it was killed: names `.ccmma-tmp-<pid>-...` whose process no longer exists.
-    A folder is removed only when `is_ours` says it holds nothing but what ccmma writes there.
+    A folder is removed only when `is_ours` says it holds nothing but what ccmma writes there;
+    a folder the writer had moved aside to replace it (`-old-`) is put back when its name is
+    free, never removed (a SIGKILL between the two renames cannot be held back).
     Returns what was removed; failures are ignored (the leftover stays, nothing else happens)."""
     removed = []
     try:
@@ -71,6 +101,9 @@ def remove_stale_temps(folder: Path, is_ours: Callable[[Path], bool] | None = No
         try:
             if entry.is_symlink() or entry.is_file():
                 entry.unlink()
+            elif entry.name[m.end():].startswith(OLD_TAG) and entry.is_dir():
+                if not _restore_old(entry, is_ours):
+                    continue
             elif entry.is_dir() and is_ours is not None and is_ours(entry):
                 shutil.rmtree(entry)
             else:
@@ -81,9 +114,40 @@ def remove_stale_temps(folder: Path, is_ours: Callable[[Path], bool] | None = No
     return removed
 
 
+def _cwd_gone() -> OutputError:
+    return OutputError("the current folder no longer exists (it was deleted or moved after the shell entered it)",
+                       path=".", fix="cd to an existing folder and run again")
+
+
+def current_folder() -> Path:
+    """Path.cwd(), or one paragraph when the current folder was deleted (or moved) under the shell."""
+    try:
+        return Path.cwd()
+    except FileNotFoundError as exc:
+        raise _cwd_gone() from exc
+
+
+def path_failure(exc: OSError, path: Path) -> OutputError:
+    """One paragraph for a path that cannot even be looked at (ENAMETOOLONG, ELOOP, EACCES on a
+    folder on the way, a relative path in a deleted current folder)."""
+    if not Path(path).is_absolute():
+        try:
+            os.getcwd()
+        except FileNotFoundError:
+            return _cwd_gone()
+    reason = exc.strerror or str(exc) or exc.__class__.__name__
+    fix = ("choose a shorter name (a file name is at most 255 bytes on most file systems)"
+           if exc.errno == errno.ENAMETOOLONG else "check the path and the permissions of its folders")
+    return OutputError(f"cannot use this path as an output ({reason})", path=path, fix=fix)
+
+
 def check_folder(folder: Path, path: Path) -> None:
     """The folder an output goes into must exist and be writable (checked before any work)."""
-    if not folder.is_dir():
+    try:
+        is_dir = folder.is_dir()
+    except OSError as exc:
+        raise path_failure(exc, path) from exc
+    if not is_dir:
         raise OutputError(f"the output folder {folder} does not exist", path=path,
                           fix="create it first or choose another output path")
     if not os.access(folder, os.W_OK | os.X_OK):
@@ -100,7 +164,11 @@ def in_folder(path: str | os.PathLike, default_name: str) -> Path:
     FOLDER/default_name; any other path is the output itself."""
     text = os.fspath(path)
     p = Path(text)
-    if p.is_dir() or text.endswith(("/", os.sep)):
+    try:
+        is_dir = p.is_dir()
+    except OSError as exc:          # a name too long, ...: Path.is_dir() raises all but ENOENT-like errors
+        raise path_failure(exc, p) from exc
+    if is_dir or text.endswith(("/", os.sep)):
         return p / default_name
     return p
 
@@ -127,10 +195,14 @@ def guard(targets: Sequence[tuple[str | os.PathLike, Kind]], inputs: Sequence = 
     for target, kind in targets:
         path = Path(target)
         refuse_inputs(path, inputs)
-        if path.is_dir():
+        try:
+            is_dir, exists = path.is_dir(), os.path.lexists(path)
+        except OSError as exc:
+            raise path_failure(exc, path) from exc
+        if is_dir:
             raise OutputError("the output is an existing folder", path=path,
                               fix="give a file name (or the folder alone, where the command takes one)")
-        if path.exists() or path.is_symlink():
+        if exists:
             if not force:
                 raise OutputError("the output exists already", path=path,
                                   fix="pass --force to overwrite it, or choose another name")
@@ -140,9 +212,14 @@ def guard(targets: Sequence[tuple[str | os.PathLike, Kind]], inputs: Sequence = 
                                   fix="choose another output name, or move that file away yourself")
         check_folder(folder_of(path), path)
         paths.append(path)
+    try:
+        resolved = [p.resolve() for p in paths]
+    except OSError as exc:
+        raise path_failure(exc, paths[0]) from exc
     for i, a in enumerate(paths):
-        for b in paths[i + 1:]:
-            if a.resolve() == b.resolve():
+        for j in range(i + 1, len(paths)):
+            b = paths[j]
+            if resolved[i] == resolved[j]:
                 raise OutputError(f"two outputs of one command are the same file ({b})", path=a,
                                   fix="choose another output name")
     return paths
@@ -195,15 +272,68 @@ def sigint_deferred() -> Iterator[None]:
             os.kill(os.getpid(), signal.SIGINT)   # the operating system's default: end the process
 
 
+# What os.link raises on a file system without hard links (vfat, exFAT, some FUSE, SMB and NFS
+# mounts) or that refuses one here: the name is not known to be taken, links are just unavailable.
+_NO_LINKS = frozenset({errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EXDEV, errno.ENOSYS, errno.EMLINK})
+
+
+def _link_new(tmp: Path, final: Path) -> None:
+    """Give the finished `tmp` the name `final`, which must not exist: os.link fails atomically
+    with EEXIST (FileExistsError) when another run took the name after our last check, where
+    os.replace would silently overwrite that run's output. `tmp` keeps its name (the caller
+    removes it). Without hard links the name is checked once more and the file renamed with
+    os.replace: the window between the check and the rename is then back, microseconds wide, and
+    only on such file systems; refusing to write there at all would be worse."""
+    try:
+        os.link(tmp, final)
+    except FileExistsError:
+        raise
+    except OSError as exc:
+        if exc.errno not in _NO_LINKS:
+            raise
+        if os.path.lexists(final):
+            raise FileExistsError(errno.EEXIST, os.strerror(errno.EEXIST), str(final)) from exc
+        os.replace(tmp, final)
+
+
+def commit_new(pairs: Sequence[tuple[Path, Path]]) -> None:
+    """Commit several finished temporaries to names that must not exist (`_link_new`), in the
+    order given, all or none: when one fails (its name was taken meanwhile, a disk error), the
+    ones already committed are taken back, each only while the name still holds our file."""
+    done: list[tuple[Path, Path, tuple[int, int]]] = []
+    try:
+        for tmp, final in pairs:
+            st = os.stat(tmp)
+            _link_new(tmp, final)
+            done.append((tmp, final, (st.st_dev, st.st_ino)))
+    except BaseException:
+        for tmp, final, ident in reversed(done):
+            with contextlib.suppress(OSError):
+                st = os.lstat(final)
+                if (st.st_dev, st.st_ino) != ident:
+                    continue                    # not ours any more: leave it
+                if os.path.lexists(tmp):
+                    os.unlink(final)            # linked: the temporary still holds the data
+                else:
+                    os.rename(final, tmp)       # renamed (no hard links here): move it back
+        raise
+
+
+def taken_meanwhile(path: Path) -> OutputError:
+    return OutputError("the output was created by another program while this one was writing it; nothing "
+                       "was written", path=path, fix="pass --force to overwrite it, or choose another name")
+
+
 @contextlib.contextmanager
 def atomic_outputs(targets: Sequence[tuple[str | os.PathLike, Kind]], force: bool = False,
                    inputs: Sequence = ()) -> Iterator[list[Path]]:
     """Several outputs that belong together: yield one temporary path per output; when the block
     succeeds, fsync them all, check the guard again, then rename them into place in the order
-    given, with Ctrl-C held back. Put the file that readers treat as the record (the YAML) last:
-    after a SIGKILL between two renames (POSIX cannot rename two files as one step) the record is
-    still the previous one, or absent, never newer than the data beside it. On failure nothing is
-    renamed and no temporary file is left; an OSError becomes an OutputError."""
+    given, with Ctrl-C held back (without --force by os.link, all or none: see `commit_new`).
+    Put the file that readers treat as the record (the YAML) last: after a SIGKILL between two
+    renames (POSIX cannot rename two files as one step) the record is still the previous one, or
+    absent, never newer than the data beside it. On failure nothing is renamed and no temporary
+    file is left; an OSError becomes an OutputError."""
     finals = guard(targets, inputs, force)
     for folder in {folder_of(p).resolve() for p in finals}:
         remove_stale_temps(folder)
@@ -220,9 +350,17 @@ def atomic_outputs(targets: Sequence[tuple[str | os.PathLike, Kind]], force: boo
                 os.fsync(fh.fileno())
         guard(targets, inputs, force)           # nothing appeared or changed kind meanwhile
         with sigint_deferred():
-            for tmp, final in zip(temps, finals, strict=True):
-                current = final
-                os.replace(tmp, final)
+            if force:
+                for tmp, final in zip(temps, finals, strict=True):
+                    current = final
+                    os.replace(tmp, final)
+            else:
+                # the guard found no output there: commit by link, so a run that wrote the same
+                # name after that check is refused here instead of overwritten
+                try:
+                    commit_new(list(zip(temps, finals, strict=True)))
+                except FileExistsError as exc:
+                    raise taken_meanwhile(named_final(exc, temps, finals, finals[0])) from exc
         with contextlib.suppress(OSError):
             dfd = os.open(folder_of(finals[0]), os.O_RDONLY)
             try:
@@ -230,11 +368,25 @@ def atomic_outputs(targets: Sequence[tuple[str | os.PathLike, Kind]], force: boo
             finally:
                 os.close(dfd)
     except OSError as exc:
-        raise write_failure(exc, current) from exc
+        # the output the error is about: the name it carries (hdf5_file tags its write errors
+        # with the temporary's name), else the one being handled (in the block: the last created)
+        raise write_failure(exc, named_final(exc, temps, finals, current)) from exc
     finally:
         for tmp in temps:
             with contextlib.suppress(OSError):
                 tmp.unlink()
+
+
+def named_final(exc: OSError, temps: Sequence[Path], finals: Sequence[Path], default: Path) -> Path:
+    """The output an OSError is about, from the file name it carries (a temporary's or an
+    output's), else `default`."""
+    for name in (exc.filename, exc.filename2):
+        if name is None:
+            continue
+        for tmp, final in zip(temps, finals, strict=False):
+            if os.fspath(name) in (os.fspath(tmp), os.fspath(final)):
+                return final
+    return default
 
 
 @contextlib.contextmanager
@@ -248,8 +400,13 @@ def hdf5_file(tmp: Path, **kwargs) -> Iterator:
     buffer = io.BytesIO()
     with h5py.File(buffer, "w", **kwargs) as f:
         yield f
-    with open(tmp, "wb") as fh:
-        fh.write(buffer.getbuffer())
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(buffer.getbuffer())
+    except OSError as exc:
+        if exc.filename is None:        # write() and close() errors name no file: atomic_outputs
+            exc.filename = os.fspath(tmp)   # tells the outputs of a pair apart by it
+        raise
 
 
 @contextlib.contextmanager

@@ -279,7 +279,11 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     found = checks.plausibility(arm, x, final.free_index, *box, before, after, objective.design)
     temps = "applied" if scales.applied else "ignored" if session.has_temperatures and not thermal else "none"
     causes = checks.likely_causes(found, arm, x, final.free_index, *box, objective.readings, session.pitch_mm,
-                                  temps)
+                                  temps, noise_mm=checks.noise_sigma_mm(after, objective.design))
+    if all(c.passed for c in found):
+        note = checks.scale_note(arm, x, final.free_index, session.pitch_mm, session.board_positions_certified)
+        if note:
+            notes.append(note)
     excluded = tuple({"index": int(i), "placement": int(session.placement[i]), "hole": int(session.hole[i]),
                       "error_mm": float(e)}
                      for i, e in zip(*_excluded_errors(arm, session, x, objective.design, after, excluded_idx, scales),

@@ -42,6 +42,9 @@ SCATTER_ALLOWANCE = 2.0
 LENGTH_FIT_LIMIT = 4.0
 NARROW_SPAN_DEG = 10.0          # revolute readings that span less than this were probably rad read as deg
 SCALE_HINT = 0.002              # fitted lengths all this much longer/shorter: the board's scale
+SCALE_NOTE = 0.0005             # on a success, a common scale this large is worth a note (see scale_note)
+WRONG_ARM_SCALE = 0.02          # no board is 2 % off its pitch by mistake in its last digit; an arm table can be
+FIT_NOISE_MM = 1.0              # per-axis scatter after the fit beyond which the model does not describe the arm
 
 
 @dataclass(frozen=True)
@@ -154,15 +157,56 @@ def plausibility(arm: ArmModel, x: np.ndarray, free: np.ndarray, lower: np.ndarr
             hole_pairs(design), hole_scatter(after, design), length_fit(after, design))
 
 
+def length_scale(arm: ArmModel, x: np.ndarray, free: np.ndarray) -> tuple[float, bool] | None:
+    """The common scale of the fitted long links (least squares of error on nominal, over the free
+    l of links >= MIN_NOMINAL_MM) and whether every one of them is off in that direction; None
+    when no long link is free. A board whose distances are off by a factor makes every link off
+    by that factor."""
+    table = np.asarray(x).reshape(arm.n_joints, 5)
+    lengths = [(arm.nominal[j, f], table[j, f]) for j, f in (divmod(int(k), 5) for k in free)
+               if FIELDS[f] == "l" and abs(arm.nominal[j, f]) >= MIN_NOMINAL_MM]
+    if not lengths:
+        return None
+    nom = np.array([a for a, _ in lengths])
+    err = np.array([b for _, b in lengths])
+    scale = float(np.dot(nom, err) / np.dot(nom, nom))
+    return scale, bool(np.all(np.sign(err * nom) == np.sign(scale)))
+
+
+def scale_note(arm: ArmModel, x: np.ndarray, free: np.ndarray, pitch_mm: float, certified: bool) -> str | None:
+    """On a calibration that passed its checks: a note when every long link came out off its
+    nominal in one direction by more than SCALE_NOTE. A board pitch off by 0.1 % gives such a
+    table and passes every check (the fit absorbs the scale into the links: l2 +0.77 mm against a
+    true +0.16, and a held-out length error of 0.79 mm), and so can a real arm; only the board's
+    certificate can tell them apart, so this is a note, not a failure."""
+    found = length_scale(arm, x, free)
+    if found is None or len(free) == 0:
+        return None
+    scale, same_sign = found
+    if not (same_sign and abs(scale) > SCALE_NOTE):
+        return None
+    return (f"every fitted long link is about {100 * scale:+.3f} % off its nominal length, as a board whose distances "
+            f"are off by that much would make it ({pitch_mm:g} mm pitch; {pitch_mm / (1 + scale):.5g} mm would give "
+            "nominal links)" + ("" if certified else ": the hole positions are not certified, so check the board's "
+                                "pitch against its certificate before trusting the lengths"))
+
+
 def likely_causes(checks, arm: ArmModel, x: np.ndarray, free: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                  readings: np.ndarray, pitch_mm: float, temperatures: str = "none") -> list[str]:
+                  readings: np.ndarray, pitch_mm: float, temperatures: str = "none",
+                  noise_mm: float | None = None) -> list[str]:
     """Sentences that name what most probably went wrong, for the checks that failed.
-    `temperatures`: 'none' (the session records none), 'ignored' (--no-thermal) or 'applied'."""
+    `temperatures`: 'none' (the session records none), 'ignored' (--no-thermal) or 'applied'.
+    `noise_mm`: the per-axis scatter of the samples after the fit (noise_sigma_mm)."""
     failed = {c.name for c in checks if not c.passed}
     if not failed:
         return []
     causes = []
-    fits = not failed & {"position_improved", "hole_scatter", "length_fit"}   # the data are fitted well
+    # the data are fitted well: the relative checks pass and the holes scatter like an arm's, not
+    # by hundreds of mm (swapped columns passed hole_scatter, which compares holes with each other,
+    # with 270 mm of scatter, and were blamed on temperature)
+    fits = (not failed & {"position_improved", "hole_scatter", "length_fit"}
+            and (noise_mm is None or not noise_mm > FIT_NOISE_MM))
+    at_noise = noise_mm is None or not noise_mm > FIT_NOISE_MM
     rev = arm.revolute
     if rev.any() and readings.size:
         spans = np.rad2deg(readings[:, rev].max(axis=0) - readings[:, rev].min(axis=0))
@@ -170,18 +214,17 @@ def likely_causes(checks, arm: ArmModel, x: np.ndarray, free: np.ndarray, lower:
             causes.append(f"angle unit: the revolute readings span at most {spans.max():.2f} deg, far less than a "
                           "calibration moves the arm; were radians imported as degrees? Import the log again with the "
                           "right --angle-unit")
-    table = np.asarray(x).reshape(arm.n_joints, 5)
-    lengths = [(arm.nominal[j, f], table[j, f]) for j, f in (divmod(int(k), 5) for k in free)
-               if FIELDS[f] == "l" and abs(arm.nominal[j, f]) >= MIN_NOMINAL_MM]      # the long links carry a scale
-    if lengths:
-        nom = np.array([a for a, _ in lengths])
-        err = np.array([b for _, b in lengths])
-        scale = float(np.dot(nom, err) / np.dot(nom, nom))
-        if fits and abs(scale) > SCALE_HINT and np.all(np.sign(err * nom) == np.sign(scale)):
+    found = length_scale(arm, x, free)      # the long links carry a scale
+    if found is not None:
+        scale, same_sign = found
+        if fits and abs(scale) > SCALE_HINT and same_sign:
             causes.append(f"board pitch: every fitted link is about {100 * scale:+.2f} % off its nominal length, as if "
                           f"the board's distances were off by that much; the session says {pitch_mm:g} mm between "
                           f"holes, {pitch_mm / (1 + scale):.4g} mm would match the arm (check --pitch-mm or "
-                          "/board pitch_mm and the certified hole positions)")
+                          "/board pitch_mm and the certified hole positions)"
+                          + (f"; a scale of {100 * abs(scale):.0f} % is also what the nominal table of another arm "
+                             "gives: check that the session was recorded with this arm"
+                             if abs(scale) > WRONG_ARM_SCALE else ""))
     if fits and not causes and "search_box" in failed:
         v = np.asarray(x, dtype=np.float64)[free]
         excess = np.maximum(np.maximum(lower - v, v - upper), 0.0) / (upper - lower)
@@ -192,7 +235,13 @@ def likely_causes(checks, arm: ArmModel, x: np.ndarray, free: np.ndarray, lower:
                       f"outside the box [{lower[k]:+.6g}, {upper[k]:+.6g}] {unit} the search was told errors lie in; "
                       "if that is the arm (for example encoder zeros that were never set), calibrate with an "
                       "optimizer config whose bounds hold it (theta_rad: 3.1416 for unknown encoder zeros)")
-    if "length_fit" in failed and not failed & {"position_improved", "hole_scatter"} and temperatures != "applied":
+    if not at_noise:
+        causes.append(f"the model does not describe the arm: after the fit the samples of a hole still scatter "
+                      f"{noise_mm:.3g} mm per axis, where an arm repeats to hundredths; the session's reading "
+                      "columns may be swapped or in other units than declared, or it is another arm's session, or "
+                      "the arm config's nominal table is not this arm's")
+    if ("length_fit" in failed and not failed & {"position_improved", "hole_scatter"} and temperatures != "applied"
+            and at_noise):
         # every hole's points agree but the distances cannot all be met: the scale changed during the session
         causes.append("temperature: every hole's points agree but the board distances cannot all be met, as when "
                       "the arm or the board warms during the session; "

@@ -17,7 +17,10 @@ last digits, not the calibration. A calibration that fails its plausibility chec
 What a person writes is kept by `--update`: the optional `notes:` field (any text or mapping)
 and the comment block at the top of the file; other comments are dropped, and the run says how
 many. `--update` reads and checks every golden file and calibrates every session before it
-writes any file, so a bad file or a failing calibration leaves all of them as they were.
+writes any file, so a bad file or a failing calibration leaves all of them as they were; the
+golden files are then written as one set (`atomic_outputs`): every path is guarded before any is
+written, so an unwritable one (a folder of that name, a file that is no golden) leaves all the
+others as they were too.
 `.h5` files that are not sessions (a NAME.calib.h5 beside them) are skipped with a note.
 """
 
@@ -31,9 +34,9 @@ import numpy as np
 import yaml
 
 from ccmma_cli.arm import FIELDS, finite_float, load_arm, load_yaml
-from ccmma_cli.atomic import Kind, atomic_output
+from ccmma_cli.atomic import Kind, atomic_outputs
 from ccmma_cli.calibration import calibrate
-from ccmma_cli.errors import ConfigError
+from ccmma_cli.errors import CcmmaError, ConfigError
 from ccmma_cli.result import CalibrationModel, build_document, plain
 from ccmma_cli.session import is_session_file, read_session
 from ccmma_cli.settings import load_optimizer
@@ -213,7 +216,18 @@ def regress(folder: str | os.PathLike, update: bool = False, progress=None) -> l
         rows.append({"session": str(path), "golden": str(gpath), "ok": all(c.ok for c in checks),
                      "checks": [c.__dict__ for c in checks], "updated": update,
                      "failed": [c.name for c in checks if not c.ok], "note": row_note})
-    for gpath, text in pending:          # only now that every session calibrated
-        with atomic_output(gpath, GOLDEN_KIND, force=True) as tmp:
-            tmp.write_text(text, encoding="utf-8")
+    if pending:                          # only now that every session calibrated
+        try:
+            # one set: every golden path is guarded before any file is written
+            with atomic_outputs([(gpath, GOLDEN_KIND) for gpath, _ in pending], force=True) as temps:
+                for tmp, (_, text) in zip(temps, pending, strict=True):
+                    tmp.write_text(text, encoding="utf-8")
+        except CcmmaError as exc:
+            # the rows (and their notes) never reach the caller: the notes go with the error
+            notes = [r["note"] for r in rows if r.get("note")]
+            if not notes:
+                raise
+            said = "; ".join(n.replace("were not kept", "would not be kept") for n in notes)
+            raise type(exc)(f"{exc.detail}; no golden file was written (note: {said})", path=exc.path,
+                            field=exc.field, fix=exc.fix) from exc
     return rows

@@ -11,7 +11,8 @@ calibration's own statistics are). Further sessions can be verified into the sam
 The figures need matplotlib (the optional `plot` extra). It is imported only here, and used
 through its object-oriented API with the Agg canvas: no pyplot, no GUI, no global backend
 switch. The report is written into a temporary folder beside the output and renamed into place
-when complete, so a failure leaves the previous report (or none).
+when complete, so a failure leaves the previous report (or none); an existing empty folder is
+kept and the finished files are moved into it.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import datetime as _dt
 import html
 import os
 import shutil
+import stat
 import sys
 import tempfile
 import time
@@ -34,7 +36,15 @@ import yaml
 
 from ccmma_cli import __version__
 from ccmma_cli.arm import FIELD_UNITS
-from ccmma_cli.atomic import TEMP_PREFIX, check_folder
+from ccmma_cli.atomic import (
+    OLD_TAG,
+    TEMP_PREFIX,
+    check_folder,
+    commit_new,
+    current_folder,
+    path_failure,
+    sigint_deferred,
+)
 from ccmma_cli.design import Design, ErrorStats, Summary
 from ccmma_cli.errors import CcmmaError, OutputError
 from ccmma_cli.result import CALIBRATION_FORMAT, plain, read_calibration
@@ -280,10 +290,17 @@ def check_out_dir(out_dir: Path, force: bool, inputs=()) -> None:
     """The report folder guard: never the current folder or one that holds it, never a folder that
     holds an input, never a link; an existing non-empty folder only with --force, and then only a
     report folder of ccmma's (its marker) that holds nothing but what ccmma wrote there."""
+    try:
+        _check_out_dir(out_dir, force, inputs)
+    except OSError as exc:           # a name too long, a folder on the way not searchable, ...
+        raise path_failure(exc, out_dir) from exc
+
+
+def _check_out_dir(out_dir: Path, force: bool, inputs) -> None:
     if out_dir.is_symlink():
         raise OutputError("the report folder is a symbolic link", path=out_dir,
                           fix="give the folder itself, or a new name")
-    if _inside(Path.cwd(), out_dir):
+    if _inside(current_folder(), out_dir):
         raise OutputError("the report folder is the current folder or holds it: a report folder is replaced whole",
                           path=out_dir, fix="give a new folder name, for example -o report")
     for inp in inputs:
@@ -309,29 +326,97 @@ def check_out_dir(out_dir: Path, force: bool, inputs=()) -> None:
     check_folder(out_dir.parent, out_dir)
 
 
-def _install(tmp: Path, out_dir: Path, force: bool, inputs) -> None:
-    """Rename the finished folder into place; an earlier report is renamed away first and
-    deleted only once the new one is in place (the guard is checked again just before)."""
-    check_out_dir(out_dir, force, inputs)
-    old = None
-    if out_dir.exists():
-        old = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-old-", dir=out_dir.parent))
-        os.rename(out_dir, old)              # onto the empty folder mkdtemp made
-    try:
-        os.rename(tmp, out_dir)
-    except OSError as exc:
-        if old is not None:
-            os.rename(old, out_dir)
-        raise OutputError(f"cannot move the report into place ({exc.strerror or exc})", path=out_dir,
-                          fix="check the folder and run again") from exc
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+def _fsync_folder(folder: Path) -> None:
     with contextlib.suppress(OSError):
-        dfd = os.open(out_dir.parent, os.O_RDONLY)
+        dfd = os.open(folder, os.O_RDONLY)
         try:
             os.fsync(dfd)
         finally:
             os.close(dfd)
+
+
+def _take_group(out_dir: Path, tmp: Path) -> None:
+    """Give the folder in the making the group (and set-group-ID bit) of an existing output folder,
+    so the files made in it get the group they would get if made in that folder. Best effort: a
+    group the user is not in is not theirs to give."""
+    try:
+        st = os.stat(out_dir)
+    except OSError:
+        return
+    if not stat.S_ISDIR(st.st_mode):
+        return
+    with contextlib.suppress(OSError):
+        os.chown(tmp, -1, st.st_gid)
+    if st.st_mode & stat.S_ISGID:
+        with contextlib.suppress(OSError):
+            os.chmod(tmp, stat.S_IMODE(os.stat(tmp).st_mode) | stat.S_ISGID)
+
+
+def _carry_folder(st: os.stat_result, tmp: Path) -> None:
+    """The replacement of a report folder keeps the old folder's owner, group and mode where the
+    user may set them (the owner needs privileges; chown first: it may clear the set-ID bits)."""
+    try:
+        os.chown(tmp, st.st_uid, st.st_gid)
+    except OSError:
+        with contextlib.suppress(OSError):
+            os.chown(tmp, -1, st.st_gid)
+    with contextlib.suppress(OSError):
+        os.chmod(tmp, stat.S_IMODE(st.st_mode))
+
+
+def _install(tmp: Path, out_dir: Path, force: bool, inputs) -> None:
+    """Put the finished folder in place (the guard is checked again just before).
+
+    An existing empty folder is the user's: it is kept and the files are moved into it, because
+    replacing it would lose what the user gave it (mode, group, owner, set-group-ID bit, ACLs,
+    its inode for anyone holding it open); carrying those over is partial without privileges
+    (an owner, ACLs, extended attributes) and an empty folder holds nothing to replace. The files
+    go in by link, all or none (atomic.commit_new), the marker first and index.html last, with
+    Ctrl-C held back. Otherwise the folder is renamed into place; an earlier report is first moved
+    into a holder `.ccmma-tmp-<pid>-old-*/NAME` and deleted only once the new one is in place.
+    Ctrl-C is held back across the two renames; after a SIGKILL between them the next run's
+    `remove_stale_temps` renames NAME back (its name is still free)."""
+    check_out_dir(out_dir, force, inputs)
+    try:
+        existing = out_dir.is_dir()
+        keep = existing and not any(out_dir.iterdir())
+        old_stat = os.stat(out_dir) if existing else None
+    except OSError as exc:
+        raise path_failure(exc, out_dir) from exc
+    if keep:
+        names = sorted(p.name for p in tmp.iterdir())
+        names.sort(key=lambda n: (n != MARKER, n == "index.html"))
+        with sigint_deferred():
+            try:
+                commit_new([(tmp / n, out_dir / n) for n in names])
+            except FileExistsError as exc:
+                raise OutputError("a file appeared in the report folder while the report was made; nothing was "
+                                  "written there", path=out_dir,
+                                  fix="choose another output folder, or run again") from exc
+        _fsync_folder(out_dir)
+        return
+    holder = None
+    if old_stat is not None:
+        _carry_folder(old_stat, tmp)
+        holder = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-{OLD_TAG}", dir=out_dir.parent))
+    installed = False
+    try:
+        with sigint_deferred():
+            if holder is not None:
+                os.rename(out_dir, holder / out_dir.name)
+            try:
+                os.rename(tmp, out_dir)
+            except OSError as exc:
+                if holder is not None:
+                    os.rename(holder / out_dir.name, out_dir)
+                raise OutputError(f"cannot move the report into place ({exc.strerror or exc})", path=out_dir,
+                                  fix="check the folder and run again") from exc
+            installed = True
+    finally:
+        # also when a Ctrl-C held back above arrives: the new report is in place, the old one goes
+        if holder is not None and (installed or not (holder / out_dir.name).exists()):
+            shutil.rmtree(holder, ignore_errors=True)
+    _fsync_folder(out_dir.parent)
 
 
 def _umask() -> int:
@@ -901,6 +986,8 @@ def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessio
     inputs = [*output_paths(calibration_h5.with_suffix("")),
               *(s for s in (sessions or []) if isinstance(s, str | os.PathLike)), *([spec] if spec else [])]
     _matplotlib()                              # fail early, before any work, when it is missing
+    # leftovers of a killed run first: a report it had moved aside is back before the guard looks
+    remove_stale_temps(out_dir.parent, is_ours=_is_report_in_making)
     check_out_dir(out_dir, force, inputs)
     fit = load_fitted(calibration_h5, allow_implausible=allow_implausible)
     reports = []
@@ -921,13 +1008,13 @@ def make_report(calibration_h5: Path, out_dir: Path, force: bool = False, sessio
         for s in loaded:
             if s.artefact == "board" or spec is None:   # without a spec a sphere session is refused as before
                 reports.append(plain(verify_session(cal, s)))
-    remove_stale_temps(out_dir.parent, is_ours=_is_report_in_making)
     try:
         tmp = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-", dir=out_dir.parent))
     except OSError as exc:
         raise write_failure(exc, out_dir) from exc
     try:
         os.chmod(tmp, 0o777 & ~_umask())
+        _take_group(out_dir, tmp)
         # the marker first: a folder left half-written by a killed run is still recognisably ccmma's
         (tmp / MARKER).write_text(yaml.safe_dump({"format": MARKER_FORMAT, "format_version": 1,
                                                   "calibration": str(calibration_h5), "files": _planned_files()},

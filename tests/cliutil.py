@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import shutil
+from pathlib import Path
+
 from typer.testing import CliRunner
 
 from ccmma_cli.cli import app
@@ -20,3 +23,10 @@ def assert_refused(result, *fragments):
     for frag in fragments:
         assert frag in text, (frag, text)
     assert "Traceback" not in result.output
+
+
+def copy_folder(src: Path, tmp_path: Path) -> Path:
+    """A fresh copy of a module's prepared folder for one test: no test sees another's outputs."""
+    d = tmp_path / "work"
+    shutil.copytree(src, d)
+    return d

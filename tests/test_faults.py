@@ -45,15 +45,23 @@ PROGRESS_ENV = {**ENV, "FORCE_COLOR": "1", "TTY_INTERACTIVE": "1", "COLUMNS": "1
 INJECT = r"""
 import os, signal, sys, tempfile
 fault = os.environ["CCMMA_TEST_FAULT"]
-_replace, _mkstemp = os.replace, tempfile.mkstemp
+_replace, _link, _mkstemp = os.replace, os.link, tempfile.mkstemp
 
-def replace(src, dst, *args, **kwargs):
-    _replace(src, dst, *args, **kwargs)
+def after_commit(src):
+    # a new output is committed with os.link (atomic.commit_new), a replaced one with os.replace
     if os.path.basename(os.fspath(src)).startswith(".ccmma-tmp-"):
         if fault == "kill-after-first-rename":
             os.kill(os.getpid(), signal.SIGKILL)
         if fault == "interrupt-after-first-rename":
             os.kill(os.getpid(), signal.SIGINT)     # a real Ctrl-C, arriving at this very moment
+
+def replace(src, dst, *args, **kwargs):
+    _replace(src, dst, *args, **kwargs)
+    after_commit(src)
+
+def link(src, dst, *args, **kwargs):
+    _link(src, dst, *args, **kwargs)
+    after_commit(src)
 
 def mkstemp(*args, **kwargs):
     out = _mkstemp(*args, **kwargs)
@@ -61,7 +69,7 @@ def mkstemp(*args, **kwargs):
         os.kill(os.getpid(), signal.SIGKILL)
     return out
 
-os.replace, tempfile.mkstemp = replace, mkstemp
+os.replace, os.link, tempfile.mkstemp = replace, link, mkstemp
 from ccmma_cli.cli import main
 sys.argv[0] = "ccmma"
 main()

@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 import yaml
-from cliutil import assert_refused, run
+from cliutil import assert_refused, copy_folder, run
 
 from ccmma_cli.arm import load_arm
 from ccmma_cli.csvlog import write_csv_log
@@ -36,9 +36,7 @@ def lab(tmp_path_factory) -> Path:
 
 @pytest.fixture()
 def work(lab, tmp_path) -> Path:
-    d = tmp_path / "work"
-    shutil.copytree(lab, d)
-    return d
+    return copy_folder(lab, tmp_path)
 
 
 def _set_units(src: Path, dst: Path, units: list[str]) -> Path:
@@ -158,3 +156,49 @@ def test_reaching_the_rejection_limit_is_a_warning(work):
     clean = yaml.safe_load((work / "C.yaml").read_text())
     assert not any("stopped at its limit" in w for w in clean["warnings"])
     assert np.isfinite(doc["stats"]["after"]["position"]["mean"])
+
+
+def _edit(src: Path, dst: Path, edit) -> Path:
+    shutil.copyfile(src, dst)
+    with h5py.File(dst, "r+") as f:
+        edit(f)
+    return dst
+
+
+def test_a_small_pitch_error_passes_but_is_noted(work):
+    """A board pitch 0.1 % off (100.1 mm for 100) gave a success with every long link stretched
+    (l2 +0.77 mm against +0.16) and no hint at all; the same session at its true pitch has no note."""
+    def pitch(f):
+        f["board"].attrs["pitch_mm"] = 100.1
+    r = run("calibrate", _edit(work / "s.h5", work / "p.h5", pitch), "-o", work / "P", "-q")
+    assert r.exit_code == 0, r.output
+    notes = yaml.safe_load((work / "P.yaml").read_text())["optimizer"]["notes"]
+    assert any("off its nominal length" in n and "certificate" in n for n in notes), notes
+    assert "off its nominal length" in " ".join(r.output.split())
+    own = yaml.safe_load((work / "C.yaml").read_text())["optimizer"]["notes"]
+    assert not any("off its nominal length" in n for n in own), own
+
+
+def test_a_misfit_by_hundreds_of_mm_is_not_blamed_on_temperature(work):
+    """Swapped q2/q3 columns left 270 mm of scatter; the likely cause said temperature."""
+    def swap(f):
+        q = f["readings"][...]
+        q[:, [1, 2]] = q[:, [2, 1]]
+        f["readings"][...] = q
+    r = run("calibrate", _edit(work / "s.h5", work / "w.h5", swap), "-o", work / "W", "-q")
+    assert r.exit_code == 1, r.output
+    causes = yaml.safe_load((work / "W.yaml").read_text())["likely_causes"]
+    assert any(c.startswith("the model does not describe the arm") for c in causes), causes
+    assert not any(c.startswith("temperature") for c in causes), causes
+
+
+def test_another_arms_session_names_the_arm_beside_the_pitch(work):
+    """The compact arm's session under this arm's name: a -24 % scale was blamed on the board pitch
+    alone."""
+    def rename(f):
+        f.attrs["arm"] = "ccmma-4dof"
+    src = ROOT / "sample_sessions" / "compact-two-placements.h5"
+    r = run("calibrate", _edit(src, work / "k.h5", rename), "-o", work / "K", "-q")
+    assert r.exit_code == 1, r.output
+    causes = yaml.safe_load((work / "K.yaml").read_text())["likely_causes"]
+    assert any("board pitch" in c and "recorded with this arm" in c for c in causes), causes

@@ -20,6 +20,7 @@ import h5py
 import numpy as np
 import pytest
 import yaml
+from cliutil import copy_folder
 
 from ccmma_cli.arm import load_arm
 from ccmma_cli.csvlog import write_csv_log
@@ -125,9 +126,7 @@ def lab(tmp_path_factory) -> Path:
 
 @pytest.fixture()
 def work(lab, tmp_path) -> Path:
-    d = tmp_path / "work"
-    shutil.copytree(lab, d)
-    return d
+    return copy_folder(lab, tmp_path)
 
 
 # ------------------------------------------------------------------------------------- data loss
@@ -182,7 +181,7 @@ def test_2_force_replaces_only_an_output_of_the_same_kind(work):
     """Finding 2: --force is for a previous output, not for any file that happens to have the name."""
     (work / "mine.yaml").write_text("my: own file\n")
     before = snapshot(work / "notes.txt", work / "mine.yaml")
-    refused(ccmma(work, "simulate", "-o", "notes.txt", "--force"), "not a ccmma session file")
+    refused(ccmma(work, "simulate", "-o", "notes.txt", "--force"), "not a session simulated by ccmma")
     refused(ccmma(work, "calibrate", "s.h5", "-o", "mine", "--force", "-q"), "not a ccmma calibration file")
     refused(ccmma(work, "measure", "C.yaml", "s.h5", "-o", "notes.txt", "--force"), "not a points file")
     assert snapshot(work / "notes.txt", work / "mine.yaml") == before
