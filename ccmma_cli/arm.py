@@ -389,8 +389,15 @@ def load_yaml(path: Path, error=ConfigError):
     """Safe-load a YAML file, turning every failure into `error` with the file named."""
     try:
         text = Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise error(f"cannot read the file ({exc.__class__.__name__}: {exc})", path=path) from exc
+    except UnicodeDecodeError as exc:
+        raise error(f"expected a YAML text file (UTF-8), found bytes that are not text (byte {exc.start}: "
+                    f"{exc.object[exc.start:exc.start + 1]!r}); is it a session, a calibration's .h5 or another "
+                    "binary file?", path=path,
+                    fix="Give the YAML file itself (an arm or optimizer config, a specification, an errors "
+                        "table); NAME.yaml, not NAME.h5") from exc
+    except OSError as exc:
+        raise error(f"cannot read the file ({exc.strerror or exc})", path=path,
+                    fix="check the path and its permissions") from exc
     return parse_yaml_text(text, path, error)
 
 

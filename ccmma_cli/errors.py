@@ -22,11 +22,19 @@ class CcmmaError(Exception):
             parts.append(f"{self.path}:")
         if self.field:
             parts.append(f"field '{self.field}':")
-        parts.append(self.detail.rstrip("."))
-        text = " ".join(parts) + "."
+        parts.append(self.detail)
+        text = _sentence(" ".join(parts))
         if self.fix:
-            text += " " + self.fix.rstrip(".") + "."
+            text += " " + _sentence(self.fix)
         return text
+
+
+def _sentence(text: str) -> str:
+    """`text` ending in one full stop; an ellipsis ("0, 1, 2, ...") or a question is kept as it is
+    (stripping the dots and adding one gave "0, 1, 2, .")."""
+    if text.endswith(("...", "?", "!")):
+        return text
+    return text.rstrip(".") + "."
 
 
 class ConfigError(CcmmaError):

@@ -303,6 +303,11 @@ def pair_mismatch(path: str | os.PathLike) -> str | None:
     try:
         with h5py.File(h5_path, "r") as f:
             embedded = f.attrs.get("document_yaml")
+    except OSError as exc:
+        # not a mismatch but a damaged file: say so, not "different calibrations"
+        return (f"{h5_path.name} beside {yaml_path.name} cannot be read as HDF5 ({exc}): it is truncated or "
+                "damaged (a copy cut short, a full disk)")
+    try:
         embedded = embedded.decode("utf-8") if isinstance(embedded, bytes) else embedded
         same = embedded == yaml_path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError):

@@ -740,8 +740,7 @@ MAX_CTE_PER_K = 1e-3
 
 def check_temperatures(values: np.ndarray, path: str, field_name: str) -> None:
     """Finite, and within TEMPERATURE_RANGE_C (°C): a NaN or a Kelvin value is refused by name."""
-    _check_finite(values.reshape(values.shape[0], -1), path, field_name, "row",
-                  fix="Repair or drop the temperatures (they are optional)")
+    _check_finite(values, path, field_name, "row", fix="Repair or drop the temperatures (they are optional)")
     lo, hi = TEMPERATURE_RANGE_C
     if np.any((values < lo) | (values > hi)):
         bad = values[(values < lo) | (values > hi)]

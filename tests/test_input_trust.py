@@ -202,3 +202,33 @@ def test_another_arms_session_names_the_arm_beside_the_pitch(work):
     assert r.exit_code == 1, r.output
     causes = yaml.safe_load((work / "K.yaml").read_text())["likely_causes"]
     assert any("board pitch" in c and "recorded with this arm" in c for c in causes), causes
+
+
+def test_messages_keep_an_ellipsis_and_give_a_1d_index(work):
+    """The hole message ended "whole numbers 0, 1, 2, ." (the dots stripped, one added), and a NaN
+    in a per-sample temperature was placed at "(3, 0)" in a one-dimensional dataset."""
+    from ccmma_cli.errors import SessionError
+    assert str(SessionError("bad", fix="number them 0, 1, 2, ...")).endswith("number them 0, 1, 2, ...")
+    assert str(SessionError("bad.", fix="do this.")).endswith("bad. do this.")
+
+    def nan_temperature(f):
+        t = np.full(f["readings"].shape[0], 21.0)
+        t[3] = np.nan
+        f.create_dataset("temperature/arm_C", data=t)
+    r = run("inspect", _edit(work / "s.h5", work / "t.h5", nan_temperature))
+    assert_refused(r, "/temperature/arm_C", "the first at index 3.")
+
+
+def test_a_binary_file_given_as_a_config_says_so(work):
+    """`--arm s.h5` said "cannot read the file (UnicodeDecodeError: ...)", naming no fix."""
+    assert_refused(run("calibrate", work / "s.h5", "--arm", work / "s.h5", "-o", work / "B", "-q"),
+                   "expected a YAML text file (UTF-8)", "binary file? Give the YAML file itself")
+
+
+def test_a_truncated_h5_beside_its_yaml_is_called_damaged(work):
+    """A NAME.h5 cut in half was reported as "NAME.yaml and NAME.h5 hold different calibrations"."""
+    data = (work / "C.h5").read_bytes()
+    (work / "C.h5").write_bytes(data[:len(data) // 2])
+    r = run("verify", work / "C.yaml")
+    assert_refused(r, "C.h5 beside C.yaml cannot be read as HDF5", "truncated or damaged")
+    assert "different calibrations" not in r.output
