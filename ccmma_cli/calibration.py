@@ -278,9 +278,11 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     box = (-box_half[final.free_index], box_half[final.free_index])
     found = checks.plausibility(arm, x, final.free_index, *box, before, after, objective.design)
     temps = "applied" if scales.applied else "ignored" if session.has_temperatures and not thermal else "none"
+    passed = all(c.passed for c in found)
+    # the samples' scatter only matters to the causes of a failure (a pass over 10^6 samples)
     causes = checks.likely_causes(found, arm, x, final.free_index, *box, objective.readings, session.pitch_mm,
-                                  temps, noise_mm=checks.noise_sigma_mm(after, objective.design))
-    if all(c.passed for c in found):
+                                  temps, noise_mm=None if passed else checks.noise_sigma_mm(after, objective.design))
+    if passed:
         note = checks.scale_note(arm, x, final.free_index, session.pitch_mm, session.board_positions_certified)
         if note:
             notes.append(note)
