@@ -623,6 +623,8 @@ def measure(
             pu = unc.point_uncertainty(cal, data.readings, draws=draws, seed=seed)
             extra = {**unc.point_columns(pu), **data.extra}
             stated = unc.point_summary(pu)
+            if (weak := unc.unidentified_warning(cal)) is not None:
+                warnings.append(weak)
         columns = m.write_points(output, points, extra, force=force, inputs=inputs)
         for w in warnings:
             err.print(f"warning: {w}")

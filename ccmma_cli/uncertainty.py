@@ -20,7 +20,9 @@ covariance: a multivariate t with n - 1 degrees of freedom and scale S / n, S th
 of the hole's positions (JCGM 101, clause 6.4.9 for every direction: a length sees one projection of each
 centroid, and the projection of this t is exactly the t of the projected probings; the Bayesian
 n - 3 of the full 3-D mean is wider in every direction and was measured to over-cover, see
-docs/METROLOGY.md); holes of fewer than 4 probings use the normal N(c, S / n).
+docs/METROLOGY.md). This holds from 2 probings up: with 3, the normal N(c, S / n) used before
+covered 0.87 of the true lengths instead of 0.95 (S from 3 probings is itself uncertain; the t of
+2 degrees of freedom has a 95 % quantile of 4.30 against the normal's 1.96).
 
 Reported: u, the standard deviation of the M values; U95, the radius of the smallest sphere (for a
 length: the half-width of the interval) about the estimate that holds 95 % of the draws, taken as the
@@ -48,7 +50,11 @@ DEFAULT_DRAWS = 10_000
 COVERAGE = 0.95
 POINT_BLOCK = 32        # points per kernel call: (M, 32, 3) float64 is 7.7 MB at M = 10,000
 DRAW_BLOCK = 512        # draws per kernel call for a session's centroids
-MIN_T_PROBINGS = 4      # fewer probings per hole: normal centroid scatter instead of the t
+MIN_T_PROBINGS = 2      # a hole's centroid is drawn from the t with n - 1 degrees of freedom from 2 probings up
+# the linearised (GUM) check needs the t's variance, nu / (nu - 2), finite: nu > 2. Below it the
+# check uses the normal N(0, S/n), which under-states such a hole (it is a cross-check only)
+MIN_FINITE_T_VARIANCE = 4
+RANGE_MARGIN = 0.01     # of a joint's span in the calibration's session: poses within it are inside the range
 
 
 @dataclass(frozen=True, eq=False)
@@ -361,7 +367,7 @@ def linear_length_uncertainty(cal: CalibrationModel, session, objective: Objecti
         m = p.shape[0]
         r = p - p.mean(axis=0)
         C[gi] = (r.T @ r) / (m * max(m - 1, 1))
-        if m >= MIN_T_PROBINGS:
+        if m >= MIN_FINITE_T_VARIANCE:
             C[gi] *= (m - 1) / (m - 3)            # the t's variance, nu / (nu - 2)
     e = est.centroids_mm[d.pair_a] - est.centroids_mm[d.pair_b]
     e /= np.linalg.norm(e, axis=1, keepdims=True)
@@ -373,8 +379,9 @@ def linear_length_uncertainty(cal: CalibrationModel, session, objective: Objecti
 
 def range_warnings(cal: CalibrationModel, readings: np.ndarray) -> list[str]:
     """One line per joint whose readings leave the range the calibration's session spanned
-    (`reading_range` of the calibration document): there errors the session could not identify
-    may move the probe, and the stated uncertainty does not count them."""
+    (`reading_range` of the calibration document) by more than RANGE_MARGIN of that span: there
+    errors the session could not identify may move the probe, and the stated uncertainty does not
+    count them."""
     seen = cal.document.get("reading_range")
     if not seen:
         return ["the calibration does not record the articulation range it saw (written before ccmma stated "
@@ -383,7 +390,11 @@ def range_warnings(cal: CalibrationModel, readings: np.ndarray) -> list[str]:
     out = []
     for j, r in enumerate(seen[: cal.arm.n_joints]):
         lo, hi = float(r["min"]), float(r["max"])
-        outside = int(np.count_nonzero((q[:, j] < lo) | (q[:, j] > hi)))
+        # a pose a hair beyond the range (1.5 um past a 4 mm span: every held-out session of the
+        # same placement had some) is where the calibration was: warn beyond RANGE_MARGIN of the span
+        # seen, so that the warning keeps its meaning (a joint that never moved warns at any motion)
+        margin = RANGE_MARGIN * (hi - lo)
+        outside = int(np.count_nonzero((q[:, j] < lo - margin) | (q[:, j] > hi + margin)))
         if outside:
             deg = cal.arm.revolute[j]
             k = np.rad2deg if deg else float
@@ -393,3 +404,22 @@ def range_warnings(cal: CalibrationModel, readings: np.ndarray) -> list[str]:
                        f"{k(q[:, j].max()):.6g}); errors its session could not identify may matter there and the "
                        "stated uncertainty does not include them")
     return out
+
+
+def unidentified_warning(cal: CalibrationModel) -> str | None:
+    """For a stated point uncertainty: the errors the calibration fixed at zero as too weak in its
+    session (not the exactly unobservable ones, which move every point alike): their true values
+    can bend the measured points in ways the session could not see, and U95, which draws only the
+    identified errors, does not count them. Measured on the paper's arm calibrated on one
+    horizontal board (alpha1, beta1, beta2 too weak): 0.33 of a held-out session's points within
+    their U95 of the truth after one rigid alignment (median error 0.061 mm against a U95 of
+    0.049), the rest off mostly in z; calibrated with a second, rising placement (beta1 too weak):
+    0.97. Lengths see little of it (their coverage stays about 0.9), so verify does not warn."""
+    reasons = cal.document.get("fixed_reasons") or {}
+    weak = [k for k, r in reasons.items() if isinstance(r, str) and r.startswith("too weak")]
+    if not weak:
+        return None
+    return (f"the stated U95 counts the identified errors only: {', '.join(weak)} were fixed at zero as too weak in "
+            "the calibration's session, and their true values can move points beyond it (a calibration of the "
+            "paper's arm on one horizontal board had 0.33 of the points within U95, one with a second, rising "
+            "placement 0.97); plan a calibration that identifies them (ccmma plan)")

@@ -232,3 +232,79 @@ def test_a_truncated_h5_beside_its_yaml_is_called_damaged(work):
     r = run("verify", work / "C.yaml")
     assert_refused(r, "C.h5 beside C.yaml cannot be read as HDF5", "truncated or damaged")
     assert "different calibrations" not in r.output
+
+
+def _accept(cal: Path, session: Path):
+    return run("accept", cal, session, "--spec", ROOT / "configs" / "spec-example.yaml", "--json", "-q")
+
+
+def test_accept_tests_no_length_on_a_placement_of_one_hole(work):
+    """A held-out session of hole 0 only gave an E_UNI row of holes 0-0, L = 0, value 0, "conforms"."""
+    held = work / "held.h5"
+    assert run("simulate", "-o", held, "--seed", 5, "--poses-per-hole", 6, "-q").exit_code == 0
+
+    def only_hole_0(f):
+        keep = f["hole"][...] == 0
+        for name in ("readings", "hole", "placement", "time"):
+            if name in f:
+                data, attrs = f[name][...][keep], dict(f[name].attrs)
+                del f[name]
+                f[name] = data
+                for k, v in attrs.items():
+                    f[name].attrs[k] = v
+        del f["truth"]
+    one = _edit(held, work / "one.h5", only_hole_0)
+    assert_refused(_accept(work / "C.yaml", one), "no length can be tested", "one probed hole")
+    r = _accept(work / "C.yaml", held)
+    assert r.exit_code in (0, 1), r.output
+    import json
+    rows = json.loads(r.stdout)["tests"]
+    assert all(t["holes"][0] != t["holes"][1] for t in rows if t["test"] == "E_UNI")
+
+
+def test_measure_uncertainty_names_the_errors_too_weak_to_identify(work):
+    """A one-board calibration fixes alpha1, beta1, beta2 as too weak; the point U95 does not count
+    them, and held-out points fell outside it two times in three, with no warning."""
+    doc = yaml.safe_load((work / "C.yaml").read_text())
+    weak = [k for k, r in doc["fixed_reasons"].items() if r.startswith("too weak")]
+    assert weak
+    r = run("measure", work / "C.yaml", work / "s.h5", "-o", work / "u.csv", "--uncertainty", "--draws", 200)
+    assert r.exit_code == 0, r.output
+    text = " ".join(r.output.split())
+    assert "the stated U95 counts the identified errors only: " + ", ".join(weak) in text
+    r = run("measure", work / "C.yaml", work / "s.h5", "-o", work / "n.csv")
+    assert "stated U95" not in " ".join(r.output.split())       # no U95 stated, nothing to say
+
+
+def test_a_pose_a_hair_outside_the_calibrated_range_is_inside(work):
+    """Every held-out session of the calibration's own placement warned of poses micrometres past
+    the range the calibration saw."""
+    from ccmma_cli import uncertainty as unc
+    from ccmma_cli.result import read_calibration
+    cal = read_calibration(work / "C.yaml")
+    q = read_session(work / "s.h5").readings.copy()
+    seen = cal.document["reading_range"][0]
+    span = seen["max"] - seen["min"]
+    q[0, 0] = seen["max"] + 0.005 * span
+    assert unc.range_warnings(cal, q) == []
+    q[0, 0] = seen["max"] + 0.05 * span
+    assert len(unc.range_warnings(cal, q)) == 1
+
+
+def test_a_hole_of_three_probings_draws_its_centroid_from_the_t():
+    """Holes of fewer than 4 probings drew their centroid from the normal N(0, S/n): on 12 held-out
+    sessions of 3 probings per hole it covered 0.867 of 540 length rows. The t of n - 1 = 2 degrees
+    of freedom has a 97.5 % quantile of 4.303, the normal 1.960."""
+    from ccmma_cli import uncertainty as unc
+    from ccmma_cli.objective import Objective
+    s = read_session(PAPER)
+    keep = np.concatenate([np.flatnonzero(s.hole == h)[:3] for h in np.unique(s.hole)])
+    obj = Objective(load_arm("ccmma-4dof"), s.readings[keep], s.hole[keep], s.placement[keep], s.design_board)
+    pos = np.random.default_rng(1).normal(size=(keep.size, 3))
+    draws = unc.centroid_scatter(pos, obj, 40_000, np.random.default_rng(2))
+    d = obj.design
+    for g in range(3):
+        p = pos[d.order[d.group_start[g]:d.group_start[g + 1]]]
+        scale = np.sqrt(np.var(p[:, 0], ddof=1) / 3)           # the t's scale for the x projection
+        q = np.quantile(np.abs(draws[:, g, 0]), 0.95) / scale
+        assert q == pytest.approx(4.303, rel=0.06), (g, q)
