@@ -14,6 +14,19 @@ ROOT = HERE.parent
 TABLE2_SESSION = ROOT / "sample_sessions" / "paper-table2.h5"
 
 
+def repo_path(path) -> str:
+    """A path as results.json records it: relative to the repository root (`.venv/bin/python`,
+    `configs/gsaa.yaml`), so that the file names nothing outside the repository; a path outside
+    it is recorded by its name alone."""
+    p = Path(os.path.abspath(path))
+    for base in (ROOT, Path(os.path.abspath(ROOT))):
+        try:
+            return p.relative_to(base).as_posix()
+        except ValueError:
+            pass
+    return p.name
+
+
 # ---------------------------------------------------------------- statistics and timing
 
 def spread(values) -> dict:

@@ -39,7 +39,7 @@ import numba
 import numpy as np
 from scipy.optimize import differential_evolution, dual_annealing, least_squares
 
-from benchmarks.common import TABLE2_SESSION, mmm, spread, table, target
+from benchmarks.common import TABLE2_SESSION, mmm, repo_path, spread, table, target
 from ccmma_cli import identify
 from ccmma_cli.arm import PAPER_TABLE2, load_arm
 from ccmma_cli.gsaa import Gsaa, first_population
@@ -268,7 +268,7 @@ def run_setting(name: str, seeds: int, repeats: int, budget: int, da_maxfun: int
         wins.append({"fewer_evaluations": bool(fewer), "less_wall_time": bool(faster),
                      "evaluations_ratio_de_over_gsaa": d["evaluations"] / g["evaluations"],
                      "wall_ratio_de_over_gsaa": d["wall_s"] / g["wall_s"]})
-    return {"setting": name, "config": str(p.config.source), "identified": list(p.identified),
+    return {"setting": name, "config": repo_path(p.config.source), "identified": list(p.identified),
             "n_free": int(p.free.size), "population": first_population(p.config.gsaa, int(p.free.size)),
             "half_widths": [float(v) for v in p.half], "truth_over_half_width": p.truth_in_box,
             "F_star": p.F_star, "target": p.target, "F_nominal": p.F_nominal, "seeds": seeds,

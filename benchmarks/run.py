@@ -1,6 +1,6 @@
 """`make bench`: the benchmark suite of ccmma. Writes benchmarks/results.json and prints tables.
 
-    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/run.py [--quick] [--only kernel,scaling,floor,e2e]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/run.py [--quick] [--only kernel,scaling,floor,end_to_end]
 
 Sections (one top-level key each in results.json; every target as {"target", "value", "met"}):
 1. kernel      throughput of Objective.evaluate at P=200 x N=500: numba parallel, numba on one
@@ -61,7 +61,10 @@ def _machine() -> dict:
     import numpy as np
     import scipy
 
-    return {"python": platform.python_version(), "executable": sys.executable, "platform": platform.platform(),
+    from benchmarks.common import repo_path
+
+    return {"python": platform.python_version(), "executable": repo_path(sys.executable),
+            "platform": platform.platform(),
             "cpu_count": os.cpu_count(), "cpu": _cpu(), "numpy": np.__version__, "numba": numba.__version__,
             "scipy": scipy.__version__, "h5py": h5py.__version__, "numba_threads": numba.get_num_threads(),
             "threading_layer": None, "openblas_num_threads_at_start": _OPENBLAS_AT_START,

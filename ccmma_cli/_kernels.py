@@ -12,11 +12,12 @@ parameters of joint j and M_j is Rz(q_j) for a revolute joint or Tz(q_j) for a p
 sample only, so the readings' sin/cos are computed once per session and every individual folds
 its errors into J constant transforms.
 
-Temperatures (docs/METROLOGY.md §1) enter as per-sample length factors: `lscale` (J + 1, Ns) holds
-for each joint j the factor of its constant lengths l_j and d_j (the translation of C_j) and in
-row J the factor of the tool offset, per sample in the kernel's sample order; `lon` (J + 1,) int64
-says which rows apply. A row that is off is never read (Ns may then be 1), and its loop is the
-plain one: a session without temperatures is computed by exactly the arithmetic it was before.
+Temperatures (docs/METROLOGY.md, "Temperature: referred to 20 °C") enter as per-sample length
+factors: `lscale` (J + 1, Ns) holds for each joint j the factor of its constant lengths l_j and
+d_j (the translation of C_j) and in row J the factor of the tool offset, per sample in the
+kernel's sample order; `lon` (J + 1,) int64 says which rows apply. A row that is off is never
+read (Ns may then be 1), and its loop is the plain one: a session without temperatures is
+computed by exactly the arithmetic it was before.
 """
 
 from __future__ import annotations

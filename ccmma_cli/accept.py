@@ -1,4 +1,4 @@
-"""Acceptance and re-verification tests, ISO 10360-12-style (METROLOGY §3): E_UNI from board
+"""Acceptance and re-verification tests, ISO 10360-12-style (docs/METROLOGY.md, "Acceptance tests"): E_UNI from board
 sessions, L_DIA per hole, P_SIZE and P_FORM from sphere sessions, each decided against the
 specification's MPE with its test uncertainty (ISO 14253-1 guarded acceptance, spec.decide).
 
@@ -87,8 +87,12 @@ def parse_pairs(text: str | None) -> list[tuple[int, int]] | None:
 
 
 def default_pairs(visited) -> list[tuple[int, int]]:
-    """Of n visited holes h_0 < ... < h_{n-1}: (h_0, h_{n-1}) and (h_0, h_k), k = round((n-1)/3)."""
+    """Of n visited holes h_0 < ... < h_{n-1}: (h_0, h_{n-1}) and (h_0, h_k), k = round((n-1)/3);
+    none for a placement of one hole (a hole paired with itself tests no length: E = 0, always
+    "conforms")."""
     v = sorted(int(h) for h in visited)
+    if len(v) < 2:
+        return []
     out = [(v[0], v[-1])]
     k = round((len(v) - 1) / 3)
     if 0 < k < len(v) - 1:
@@ -145,6 +149,11 @@ def board_rows(cal: CalibrationModel, session: Session, spec: Spec, pairs=None) 
             length = float(np.linalg.norm(session.board_positions_mm[b] - session.board_positions_mm[a]))
             rows.append(_row("E_UNI", session, p, (a, b), length, e.size, 1000.0 * float(np.max(np.abs(e))),
                              spec.mpe_length_um(length), spec.u_length_um))
+    if not rows:
+        raise SessionError("no length can be tested: every placement of this session has one probed hole, and "
+                           "E_UNI needs two", path=session.source, field="/hole",
+                           fix="probe at least two holes of the board in a placement (the default pairs are the end "
+                               "holes and the one nearest a third of the way)")
     for p in unique_ints(session.placement):
         for h in unique_ints(session.hole[session.placement == p]):
             pts = pos[(session.placement == p) & (session.hole == h)]
@@ -180,8 +189,8 @@ def sphere_rows(cal: CalibrationModel, session: Session, spec: Spec) -> list[dic
 
 
 def accept(cal: CalibrationModel, sessions: list[Session], spec: Spec, pairs=None) -> dict:
-    """The METROLOGY §3 document: {"decision": D, "tests": [row, ...]}. Refused (NotHeldOutError)
-    when a session is one the calibration was fitted to."""
+    """The document of docs/METROLOGY.md, "Acceptance tests": {"decision": D, "tests": [row, ...]}.
+    Refused (NotHeldOutError) when a session is one the calibration was fitted to."""
     for s in sessions:
         check_arm(cal, s)
     require_held_out(cal, sessions)

@@ -1,4 +1,5 @@
-"""The reference sphere (METROLOGY §2): simulated sphere sessions and the least-squares sphere fit.
+"""The reference sphere (docs/METROLOGY.md, "Acceptance tests"): simulated sphere sessions and the
+least-squares sphere fit.
 
 A simulated operator touches the sphere with the ball tip at K points spread over its upper
 hemisphere (a Fibonacci spiral over the cap, turned by a random angle per sphere), each from an

@@ -135,8 +135,9 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     arm, GSAA over the identified set inside the config's bounds, LM polish; then outlier
     rejection rounds (refit without them), the rank analysis again at the solution
     (re-polished without any parameter that no longer passes), uncertainties.
-    With `thermal` the session's temperatures are applied (docs/METROLOGY.md §1): the errors are
-    those of the arm at 20 °C; without, the temperatures are ignored (for comparison)."""
+    With `thermal` the session's temperatures are applied: the errors are those of the arm at
+    20 °C (docs/METROLOGY.md, "Temperature: referred to 20 °C"); without, the temperatures are
+    ignored (for comparison)."""
     t0 = time.perf_counter()
     if session.n_joints != arm.n_joints:
         raise CalibrationError(f"the session has {session.n_joints} reading columns but the arm "

@@ -260,7 +260,7 @@ def parse_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad
 def read_sphere_csv_log(path: str | os.PathLike, arm: ArmModel, diameter_mm: float, u95_mm: float,
                         angle_unit: str = "rad", delimiter: str = ",", decimal: str = ".") -> Session:
     """A CSV log of sphere probings (columns: one per joint, optional `sphere` index and `time`)
-    as a sphere Session (METROLOGY §2) with the certificate's diameter and U95 (mm)."""
+    as a sphere Session (docs/METROLOGY.md, "Acceptance tests") with the certificate's diameter and U95 (mm)."""
     source = str(path)
     for name, v, low_ok in (("--sphere-diameter-mm", diameter_mm, False), ("--sphere-u95-mm", u95_mm, True)):
         if v is None or not math.isfinite(v) or v < 0 or (v == 0 and not low_ok) or v > MAX_SPHERE_DIAMETER_MM:

@@ -75,7 +75,8 @@ def load_log(path: str | os.PathLike, cal: CalibrationModel, angle_unit: str = "
 def measure_points(cal: CalibrationModel, readings: np.ndarray, arm_temperature_C: np.ndarray | None = None
                    ) -> np.ndarray:
     """(N, J) readings (mm / rad) -> (N, 3) calibrated probe coordinates, mm, in the base frame; with
-    the arm's temperatures (N,) or (N, J) °C, its lengths are expanded to them (docs/METROLOGY.md §1)."""
+    the arm's temperatures (N,) or (N, J) °C, its lengths are expanded to them
+    (docs/METROLOGY.md, "Temperature: referred to 20 °C")."""
     q = np.asarray(readings, dtype=np.float64)
     if q.ndim != 2 or q.shape[1] != cal.arm.n_joints:
         raise CalibrationError(f"expected readings of shape (N, {cal.arm.n_joints}) for arm '{cal.arm.name}', "

@@ -777,7 +777,7 @@ def _session_section(i: int, rep: dict) -> str:
 
 
 def _acceptance_section(acc: dict) -> str:
-    """The acceptance tests (METROLOGY §3): one row per test, the overall decision first."""
+    """The acceptance tests (docs/METROLOGY.md, "Acceptance tests"): one row per test, the overall decision first."""
     rows = [[_td(r["test"]), _td(Path(r["session"]).name), _td(int(r["placement"])),
              _td("-" if r["holes"] is None else "-".join(str(h) for h in r["holes"])),
              _td("-" if r["length_mm"] is None else float(r["length_mm"]), 3), _td(int(r["count"])),

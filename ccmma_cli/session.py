@@ -35,7 +35,7 @@ UNITS = ("mm", "rad", "deg")          # allowed per-column entries of /readings 
 ANGLE_UNITS = ("rad", "deg")          # revolute columns
 MIN_SAMPLES_PER_HOLE = 3              # per (placement, hole) actually visited
 META_KEYS = ("operator", "instrument_serial", "notes")
-ARTEFACTS = ("board", "sphere")       # root attr artefact (METROLOGY §2); board when absent
+ARTEFACTS = ("board", "sphere")       # root attr artefact (docs/METROLOGY.md, "Acceptance tests"); board when absent
 MIN_SAMPLES_PER_SPHERE = 5            # a sphere fit has 4 unknowns; one more for its uncertainty
 MAX_SPHERE_DIAMETER_MM = 1000.0
 TRUTH_GROUP = "truth"
@@ -423,7 +423,7 @@ def _positive_attr(obj, key: str, path: str, field_name: str, low: float, high: 
 
 def _read_sphere_session(f: h5py.File, path: str, arm_name: str, created: str, meta: dict, readings_ds,
                          units) -> Session:
-    """A sphere artefact session (METROLOGY §2): /sphere attrs diameter_mm, u95_mm; optional
+    """A sphere artefact session (docs/METROLOGY.md, "Acceptance tests"): /sphere attrs diameter_mm, u95_mm; optional
     /sphere_index; no board and no holes (a board's /hole, /placement or /board are refused)."""
     n = readings_ds.shape[0]
     fix = ("record the sphere's certificate: /sphere attrs diameter_mm and u95_mm (FORMATS.md, "
@@ -860,6 +860,8 @@ def _truth_attr(key: str, value, path: str):
     if isinstance(value, float | np.floating):
         return np.float64(value)
     if isinstance(value, list | tuple | np.ndarray):
+        if not isinstance(value, np.ndarray) and len(value) == 0:
+            return np.zeros(0, np.int64)    # an empty list (e.g. outlier_indices): int64, not float64
         arr = np.asarray(value)
         if arr.dtype.kind == "b":
             return arr.astype(np.bool_)
@@ -868,7 +870,9 @@ def _truth_attr(key: str, value, path: str):
         if arr.dtype.kind == "f":
             return arr.astype(np.float64)
         if arr.dtype.kind in "US" or (arr.dtype.kind == "O" and all(isinstance(v, str) for v in arr.ravel())):
-            return np.array([str(v) for v in arr.ravel()], dtype=h5py.string_dtype()).reshape(arr.shape)
+            raw = [str(v).encode("utf-8") for v in arr.ravel()]     # fixed-length UTF-8, as _str_attr
+            width = max([len(r) for r in raw] + [1])
+            return np.array(raw, dtype=h5py.string_dtype("utf-8", width)).reshape(arr.shape)
     raise SessionError(f"expected str, int, float, bool or a list of numbers, found {type(value).__name__}",
                        path=path, field=f"/truth attr {key}",
                        fix="Convert the value to one of those types (e.g. json.dumps a mapping)")
@@ -1032,7 +1036,10 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
                 group = f.create_group(TRUTH_GROUP)
                 group.create_dataset("errors", data=truth_errors, dtype=np.float64)
                 for key, value in truth_attrs.items():
-                    group.attrs[key] = value
+                    if isinstance(value, str):
+                        _str_attr(group, key, value)
+                    else:
+                        group.attrs[key] = value
     return Path(path)
 
 

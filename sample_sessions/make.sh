@@ -1,8 +1,13 @@
 #!/usr/bin/env bash
 # Regenerates the bundled sample sessions. Each line is the exact command that made one file.
 set -euo pipefail
-cd "$(dirname "$0")"
 CCMMA=${CCMMA:-ccmma}
+# A CCMMA with a slash (e.g. .venv/bin/ccmma) is relative to the caller's directory: make it
+# absolute before changing into this folder. A bare name (ccmma) is looked up on PATH.
+case $CCMMA in
+  */*) CCMMA="$(cd "$(dirname "$CCMMA")" && pwd)/$(basename "$CCMMA")" ;;
+esac
+cd "$(dirname "$0")"
 $CCMMA simulate --arm ccmma-4dof --errors paper --seed 1 --poses-per-hole 50 \
   --placement 700,-450,0,90 -o paper-table2.h5 --force
 $CCMMA simulate --arm ccmma-4dof --errors paper --seed 2 --poses-per-hole 40 \

@@ -6,8 +6,9 @@
     an anchor, `FORMATS.md#2-session-file-hdf5-ccmma-session-v1`. A bare `§N` inside a document
     cites that document. Every citation in the package, the README, the docs, the configs, the
     sample sessions, the benchmarks and the tests must name a file of the repository and a
-    section, heading or anchor that exists: a renamed section fails here. (This file is not
-    scanned: its checker tests cite missing sections on purpose.)
+    section, heading or anchor that exists: a renamed section fails here. A document named
+    without `.md` before a section or a quoted heading is refused, as it would escape these
+    checks. (This file is not scanned: its checker tests cite missing sections on purpose.)
 (b) Nothing shipped, printed or written names a file outside the repository.
 (c) A session written with plain h5py by following docs/FORMATS.md §2 (no ccmma writer), its
     readings made by the model of docs/MODEL.md §1 implemented here, calibrates.
@@ -49,6 +50,8 @@ NAME_RE = re.compile(r"(?<![\w/.<-])(?P<path>(?:[\w.-]+/)*)(?P<name>[A-Za-z][\w-
 SECTION_RE = re.compile(r"\s*§\s*(?P<a>\d+(?:\.\d+)*)(?:\s*[-–]\s*(?P<b>\d+(?:\.\d+)*))?")
 HEADING_RE = re.compile(r"""(?:,\s*|\s*\(\s*)(?P<q>["'])(?P<h>[^"'\n]{2,80})(?P=q)""")
 ANCHOR_RE = re.compile(r"#(?P<anchor>[\w-]+)")
+# a document named without its suffix, "METROLOGY §3" or "README, \"Heading\"": the checks above never see it
+SHORT_RE = re.compile(r"""(?<![\w/.<-])(?P<name>[A-Z][A-Z0-9_-]+)(?=\s*§|,\s*["'])""")
 BARE_SECTION_RE = re.compile(r"§\s*(?P<a>\d+(?:\.\d+)*)(?:\s*[-–]\s*(?P<b>\d+(?:\.\d+)*))?")
 PLACEHOLDERS = {"NAME.md"}     # the citation syntax itself, as FORMATS.md §1 writes it
 HEADING_LINE = re.compile(r"^(#{1,6})\s+(.+?)\s*#*\s*$")
@@ -134,6 +137,16 @@ def check_citations(text: str, citing: Path, root: Path = REPO) -> list[str]:
         if a and a.group("anchor") not in info["anchors"]:
             problems.append(f"{where(m.start())}: '{cited}#{a.group('anchor')}': no such anchor in "
                             f"{target.relative_to(root.resolve())}")
+    for m in SHORT_RE.finditer(text):
+        name = m.group("name")
+        target = resolve("", f"{name}.md", citing, root)
+        if target is None:
+            continue            # not the name of a document (an acronym before a quotation)
+        rest = text[m.end(): m.end() + 200]
+        tail = SECTION_RE.match(rest) or HEADING_RE.match(rest)
+        problems.append(f"{where(m.start())}: '{name}{tail.group(0) if tail else ''}': name the file, "
+                        f"{target.relative_to(root.resolve())}, so that the section is checked")
+        consumed.update(m.end() + i for i, c in enumerate(text[m.end(): m.end() + 4]) if c == "§")
     if citing.suffix == ".md" and citing.is_file():
         own = headings(citing)
         if own["numbers"]:
@@ -194,6 +207,7 @@ def test_checker_catches_a_missing_section_heading_file_and_anchor(tmp_path):
     good = ('"see GUIDE.md §1, docs/GUIDE.md §1.1, GUIDE.md §1-2, docs/GUIDE.md, \\"Notes\\", '
             '[x](GUIDE.md#2-go-on)"')
     assert check_citations(good, code, tmp_path) == []
+    assert check_citations("ISO §5, CSV, 'x' and GUIDES §2", code, tmp_path) == []     # not documents' names
     md = "MD"   # built here, so that the scan of the repository does not see these citations
     bad = {f"GUIDE.{md.lower()} §3": "no section 3",
            f"GUIDE.{md.lower()} §1.2": "no section 1.2",
@@ -201,7 +215,10 @@ def test_checker_catches_a_missing_section_heading_file_and_anchor(tmp_path):
            f"docs/GUIDE.{md.lower()}, 'Start here'": "no such heading",
            f"MISSING.{md.lower()} §1": "is not a file",
            f"../shared/spec/GUIDE.{md.lower()} §1": "is not a file",
-           f"[x](GUIDE.{md.lower()}#3-stop)": "no such anchor"}
+           f"[x](GUIDE.{md.lower()}#3-stop)": "no such anchor",
+           "GUIDE §1": "name the file",
+           "(GUIDE §3)": "name the file",
+           "see GUIDE, 'Notes'": "name the file"}
     for text, expected in bad.items():
         problems = check_citations(text, code, tmp_path)
         assert len(problems) == 1 and expected in problems[0], (text, problems)
@@ -235,7 +252,7 @@ def outside_paths(text: str) -> list[str]:
 
 def test_nothing_shipped_names_a_file_outside_the_repository():
     hits = []
-    for entry in ["ccmma_cli", "README.md", "docs", "configs", "sample_sessions"]:
+    for entry in ["ccmma_cli", "README.md", "docs", "configs", "sample_sessions", "benchmarks"]:   # results.json too
         p = REPO / entry
         for f in ([p] if p.is_file() else sorted(q for q in p.rglob("*") if q.is_file())):
             if "__pycache__" in f.parts:

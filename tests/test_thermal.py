@@ -133,7 +133,7 @@ def warm_compact(seed: int = 4, per_joint: bool = True):
 
 
 def plain_factors(arm, s):
-    """The factors of docs/METROLOGY.md §1, written out here: (N, J) links, (N,) tool."""
+    """The factors of docs/METROLOGY.md, "Temperature: referred to 20 °C", written out here: (N, J) links, (N,) tool."""
     t = s.arm_temperature_C if s.arm_temperature_C.ndim == 2 else np.repeat(s.arm_temperature_C[:, None], 4, axis=1)
     link = 1.0 + arm.cte_per_K[None, :] * (t - 20.0)
     return link, 1.0 + arm.tool_cte_per_K * (t[:, -1] - 20.0)
