@@ -21,6 +21,7 @@ import contextlib
 import errno
 import os
 import re
+import secrets
 import shutil
 import signal
 import tempfile
@@ -62,8 +63,10 @@ def _pid_alive(pid: int) -> bool:
 def _restore_old(entry: Path, is_ours: Callable[[Path], bool] | None) -> bool:
     """A `.ccmma-tmp-<pid>-old-*` holder of a killed run: the folder it holds is put back under its
     own name when that name is free (the run died between moving it aside and renaming its
-    replacement in: it is the only copy), deleted when the replacement is in place and `is_ours`
-    says it is ccmma's, else left alone. True when the holder is gone."""
+    replacement in: it is the only copy), deleted when `is_ours` says both it and what now stands
+    under its name are ccmma's (the replacement is in place), else left alone: a folder or file
+    the user made under that name meanwhile is no replacement, and deleting the held report then
+    lost its only copy. True when the holder is gone."""
     children = list(entry.iterdir())
     if not children:
         entry.rmdir()
@@ -74,7 +77,8 @@ def _restore_old(entry: Path, is_ours: Callable[[Path], bool] | None) -> bool:
     target = entry.parent / child.name
     if not os.path.lexists(target):
         os.rename(child, target)
-    elif is_ours is not None and is_ours(child):
+    elif (is_ours is not None and not target.is_symlink() and target.is_dir() and is_ours(target)
+          and is_ours(child)):
         shutil.rmtree(child)
     else:
         return False
@@ -127,17 +131,19 @@ def current_folder() -> Path:
         raise _cwd_gone() from exc
 
 
-def path_failure(exc: OSError, path: Path) -> OutputError:
+def path_failure(exc: OSError | RuntimeError, path: Path) -> OutputError:
     """One paragraph for a path that cannot even be looked at (ENAMETOOLONG, ELOOP, EACCES on a
-    folder on the way, a relative path in a deleted current folder)."""
+    folder on the way, a relative path in a deleted current folder; Path.resolve raises
+    RuntimeError for a loop of symbolic links on Python 3.11)."""
     if not Path(path).is_absolute():
         try:
             os.getcwd()
         except FileNotFoundError:
             return _cwd_gone()
-    reason = exc.strerror or str(exc) or exc.__class__.__name__
+    reason = getattr(exc, "strerror", None) or str(exc) or exc.__class__.__name__
     fix = ("choose a shorter name (a file name is at most 255 bytes on most file systems)"
-           if exc.errno == errno.ENAMETOOLONG else "check the path and the permissions of its folders")
+           if getattr(exc, "errno", None) == errno.ENAMETOOLONG else
+           "check the path, its symbolic links and the permissions of its folders")
     return OutputError(f"cannot use this path as an output ({reason})", path=path, fix=fix)
 
 
@@ -214,7 +220,7 @@ def guard(targets: Sequence[tuple[str | os.PathLike, Kind]], inputs: Sequence = 
         paths.append(path)
     try:
         resolved = [p.resolve() for p in paths]
-    except OSError as exc:
+    except (OSError, RuntimeError) as exc:
         raise path_failure(exc, paths[0]) from exc
     for i, a in enumerate(paths):
         for j in range(i + 1, len(paths)):
@@ -319,6 +325,53 @@ def commit_new(pairs: Sequence[tuple[Path, Path]]) -> None:
         raise
 
 
+def commit_replacing(pairs: Sequence[tuple[Path, Path]]) -> None:
+    """--force: rename each finished temporary over its output, in the order given, all or none.
+    An output that exists is first hard-linked to a backup name beside it, so that when a later
+    rename fails (a disk error) the ones already done are put back: a pair of which one file is
+    new and one old is what the readers refuse, and a set of goldens half updated is what the
+    error would then hide. Without hard links on that file system there is no backup, and an
+    output replaced before the failure stays replaced (the error says the outputs may disagree)."""
+    done: list[tuple[Path, Path | None, bool]] = []      # (final, backup, existed)
+    backups: list[Path] = []
+    try:
+        for tmp, final in pairs:
+            existed = os.path.lexists(final)
+            backup = _backup(final) if existed else None
+            if backup is not None:
+                backups.append(backup)
+            os.replace(tmp, final)
+            done.append((final, backup, existed))
+    except BaseException:
+        for final, backup, existed in reversed(done):
+            with contextlib.suppress(OSError):
+                if backup is not None:
+                    os.replace(backup, final)
+                elif not existed:
+                    os.unlink(final)
+        raise
+    finally:
+        for backup in backups:
+            with contextlib.suppress(OSError):
+                os.unlink(backup)
+
+
+def _backup(final: Path) -> Path | None:
+    """A hard link to `final` under a temporary name of this process (None without hard links)."""
+    for _ in range(100):
+        backup = final.with_name(f"{TEMP_PREFIX}{os.getpid()}-bak-{secrets.token_hex(6)}{final.suffix}")
+        try:
+            os.link(final, backup)
+            return backup
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            if exc.errno in _NO_LINKS:
+                return None
+            raise
+    return None
+
+
 def taken_meanwhile(path: Path) -> OutputError:
     return OutputError("the output was created by another program while this one was writing it; nothing "
                        "was written", path=path, fix="pass --force to overwrite it, or choose another name")
@@ -351,9 +404,7 @@ def atomic_outputs(targets: Sequence[tuple[str | os.PathLike, Kind]], force: boo
         guard(targets, inputs, force)           # nothing appeared or changed kind meanwhile
         with sigint_deferred():
             if force:
-                for tmp, final in zip(temps, finals, strict=True):
-                    current = final
-                    os.replace(tmp, final)
+                commit_replacing(list(zip(temps, finals, strict=True)))
             else:
                 # the guard found no output there: commit by link, so a run that wrote the same
                 # name after that check is refused here instead of overwritten

@@ -547,7 +547,7 @@ def import_csv(
     with _edge():
         from ccmma_cli.atomic import guard, in_folder
         from ccmma_cli.csvlog import read_csv_log, resolve_delimiter
-        from ccmma_cli.session import IMPORTED_SESSION_KIND, write_session
+        from ccmma_cli.session import IMPORT_CSV_WRITER, IMPORTED_SESSION_KIND, write_session
         _check_angle_unit(angle_unit)
         model = _arm(arm)
         output = in_folder(output, Path(log).stem + ".h5")
@@ -561,7 +561,8 @@ def import_csv(
                                   fix="give --sphere-diameter-mm D and --sphere-u95-mm U (mm, from the certificate)")
             s = read_sphere_csv_log(log, model, sphere_diameter_mm, sphere_u95_mm, angle_unit=angle_unit,
                                     delimiter=resolve_delimiter(delimiter, decimal), decimal=decimal)
-            write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs, kind=IMPORTED_SESSION_KIND)
+            write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs, kind=IMPORTED_SESSION_KIND,
+                          written_by=IMPORT_CSV_WRITER)
             _note(f"wrote {output}: {s.n_samples} probings of {len(np.unique(s.sphere_index))} sphere(s) of "
                   f"{s.sphere_diameter_mm:g} mm, arm {model.name}, angles in {angle_unit}")
             return
@@ -569,7 +570,8 @@ def import_csv(
             raise typer.BadParameter("expected board or sphere", param_hint="--artefact")
         s = read_csv_log(log, model, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
                          decimal=decimal, pitch_mm=pitch_mm, n_holes=holes, board_cte_per_K=board_cte)
-        write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs, kind=IMPORTED_SESSION_KIND)
+        write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs, kind=IMPORTED_SESSION_KIND,
+                      written_by=IMPORT_CSV_WRITER)
         _note(f"wrote {output}: {s.n_samples} samples, {len(np.unique(s.placement))} placement(s), "
                   f"{s.n_holes} holes at {s.pitch_mm:g} mm, arm {model.name}, angles in {angle_unit}")
 

@@ -182,7 +182,12 @@ def regress(folder: str | os.PathLike, update: bool = False, progress=None) -> l
     rewritten or created, tolerances and notes kept), plus a `skipped` row per .h5 file that
     is not a session."""
     folder = Path(folder)
-    if not folder.is_dir():
+    try:
+        is_dir = folder.is_dir()
+    except OSError as exc:          # a name too long, ...: is_dir raises all but ENOENT-like errors
+        raise ConfigError(f"cannot look at it ({exc.strerror or exc})", path=folder,
+                          fix="check the path and the permissions of its folders") from exc
+    if not is_dir:
         raise ConfigError("not a folder", path=folder, fix="give the folder that holds the sessions")
     rows, pending = [], []
     # a writer killed mid-write leaves a .ccmma-tmp-* file: never a session, nor any hidden file

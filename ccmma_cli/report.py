@@ -284,6 +284,8 @@ def _inside(child: Path, parent: Path) -> bool:
         return True
     except ValueError:
         return False
+    except RuntimeError as exc:     # a loop of symbolic links (Python 3.11 raises RuntimeError)
+        raise path_failure(exc, child) from exc
 
 
 def check_out_dir(out_dir: Path, force: bool, inputs=()) -> None:

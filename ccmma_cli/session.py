@@ -897,7 +897,7 @@ SESSION_KIND = Kind("ccmma session file", is_session_file)
 
 
 def _session_origin(path: Path) -> str | None:
-    """'simulated' (a /truth link), 'imported' (notes 'imported from ...', as import-csv writes),
+    """'simulated' (a /truth link), 'imported' (root attribute written_by = 'ccmma import-csv'),
     'recorded' (any other ccmma session) or None (not a session). Only the link's presence is
     looked at, never what /truth holds."""
     try:
@@ -906,8 +906,9 @@ def _session_origin(path: Path) -> str | None:
                 return None
             if "truth" in f:
                 return "simulated"
-            notes = _to_str(f.attrs.get("notes"))
-            return "imported" if isinstance(notes, str) and notes.startswith("imported from ") else "recorded"
+            # the attribute import-csv writes, not the free-text notes: a recording exported by the
+            # arm's software may well say "imported from ..." in its notes (the review replaced one)
+            return "imported" if _to_str(f.attrs.get("written_by")) == IMPORT_CSV_WRITER else "recorded"
     except Exception:  # noqa: BLE001 - anything unreadable is not a session
         return None
 
@@ -916,6 +917,7 @@ def _session_origin(path: Path) -> str | None:
 # from its inputs. A recorded session (from the arm's own software) is a measurement that exists
 # nowhere else, so no --force replaces it: the review found `simulate -o log.h5 --force` replacing
 # 100 measured samples with 6 simulated ones.
+IMPORT_CSV_WRITER = "ccmma import-csv"     # root attribute written_by of a session import-csv wrote
 SIMULATED_SESSION_KIND = Kind("session simulated by ccmma (with /truth)",
                               lambda p: _session_origin(p) == "simulated")
 IMPORTED_SESSION_KIND = Kind("session written by ccmma simulate or import-csv",
@@ -923,13 +925,16 @@ IMPORTED_SESSION_KIND = Kind("session written by ccmma simulate or import-csv",
 
 
 def write_session(path: str | os.PathLike, session: Session, truth: Truth | None = None,
-                  force: bool = False, angle_unit: str = "rad", inputs=(), kind: Kind = SESSION_KIND) -> Path:
+                  force: bool = False, angle_unit: str = "rad", inputs=(), kind: Kind = SESSION_KIND,
+                  written_by: str | None = None) -> Path:
     """Write `session` (canonical mm / rad) as a `ccmma-session` v1 file, atomically.
 
     Revolute columns (units 'rad' or 'deg') are stored in `angle_unit`; prismatic stay mm.
     `truth` (simulated sessions only) goes to `/truth`. An existing file is replaced only with
     force=True (else OutputError), and then only a file of `kind` (the commands pass
-    SIMULATED_SESSION_KIND or IMPORTED_SESSION_KIND). Returns the path written."""
+    SIMULATED_SESSION_KIND or IMPORTED_SESSION_KIND). `written_by` goes to the root attribute
+    of that name (import-csv: IMPORT_CSV_WRITER, what IMPORTED_SESSION_KIND recognises). Returns
+    the path written."""
     target = str(path)
     if angle_unit not in ANGLE_UNITS:
         raise SessionError(f"expected an angle unit rad or deg, found {angle_unit!r}", path=target,
@@ -1003,6 +1008,8 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
             _str_attr(f, "format", SESSION_FORMAT)
             f.attrs["format_version"] = np.int64(SESSION_FORMAT_VERSION)
             _str_attr(f, "arm", str(session.arm_name))
+            if written_by is not None:
+                _str_attr(f, "written_by", written_by)
             _str_attr(f, "created", str(session.created) if session.created else _now_iso())
             for key in META_KEYS:
                 value = (session.meta or {}).get(key)

@@ -47,12 +47,12 @@ def _set_units(src: Path, dst: Path, units: list[str]) -> Path:
 
 
 def _recorded(src: Path, dst: Path) -> Path:
-    """A session as the arm's own software would record it: no /truth, no import note."""
+    """A session as the arm's own software would record it: no /truth, and no written_by; its
+    notes may say anything, "imported from ..." too."""
     shutil.copyfile(src, dst)
     with h5py.File(dst, "r+") as f:
         del f["truth"]
-        if "notes" in f.attrs:
-            del f.attrs["notes"]
+        f.attrs["notes"] = "imported from the arm's export, operator J., the only copy"
     return dst
 
 

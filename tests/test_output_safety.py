@@ -38,6 +38,17 @@ if fault in ("sigint-after-old", "kill-after-old"):
         if "-old-" in os.fspath(dst):
             os.kill(os.getpid(), sig)
     os.rename = rename
+if fault == "second-replace-fails":
+    # the second output of a --force commit cannot be renamed into place (a disk error)
+    _replace, calls = os.replace, []
+    def replace(src, dst, *args, **kwargs):
+        if os.path.basename(os.fspath(src)).startswith(".ccmma-tmp-") and "-bak-" not in os.fspath(src):
+            calls.append(dst)
+            if len(calls) == 2:
+                import errno
+                raise OSError(errno.EIO, "injected EIO", os.fspath(src))
+        return _replace(src, dst, *args, **kwargs)
+    os.replace = replace
 if fault == "cwd-gone":
     d = tempfile.mkdtemp()
     os.chdir(d)
@@ -292,3 +303,36 @@ def test_7_a_full_disk_names_the_calibration_file_that_did_not_fit(work, tmp_pat
         assert sorted(p.name for p in mnt.iterdir()) == ["filler"]
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+def test_1_a_held_report_is_not_deleted_because_its_name_was_taken(work):
+    """Review of the fix: after a killed `report --force`, the user made a folder `rep`; the next
+    writer's cleanup took that folder for the replacement and deleted the only copy of the report."""
+    old = _old_report(work)
+    r = ccmma_with_fault(work, "kill-after-old", "report", "C.h5", "-o", "rep", "--force", "-q")
+    assert r.returncode == -9, (r.returncode, r.stderr)
+    (work / "rep").mkdir()
+    (work / "rep" / "mine.txt").write_text("the user's\n")
+    assert ccmma(work, "measure", "C.yaml", "s.h5", "-o", "p.csv", "-q").returncode == 0
+    held = [p for p in work.iterdir() if p.name.startswith(atomic.TEMP_PREFIX) and "-old-" in p.name]
+    assert len(held) == 1 and (held[0] / "rep" / "index.html").read_bytes() == old
+    assert (work / "rep" / "mine.txt").read_text() == "the user's\n"
+
+
+def test_a_force_pair_is_all_or_none_on_a_disk_error(work):
+    """Review of the fix: `calibrate --force` replaced NAME.h5, failed on NAME.yaml and said
+    "nothing was written": a new .h5 beside the old .yaml."""
+    before = {n: (work / n).read_bytes() for n in ("C.yaml", "C.h5")}
+    r = ccmma_with_fault(work, "second-replace-fails", "calibrate", "s.h5", "-o", "C", "--force", "--seed", "3", "-q")
+    assert r.returncode == 2 and "injected EIO" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert {n: (work / n).read_bytes() for n in ("C.yaml", "C.h5")} == before
+    assert _leftovers(work) == []
+
+
+def test_a_loop_of_symbolic_links_is_one_paragraph(work):
+    """Review of the fix: Path.resolve raises RuntimeError for a loop of links on Python 3.11."""
+    (work / "loop1").symlink_to(work / "loop2")
+    (work / "loop2").symlink_to(work / "loop1")
+    for args in (("report", "C.h5", "-o", "loop1/r"), ("calibrate", "s.h5", "-o", "loop1/x", "-q")):
+        r = ccmma(work, *args)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, (args, r.returncode, r.stderr)
