@@ -20,7 +20,7 @@ from ccmma_cli.artefact import fit_sphere
 from ccmma_cli.errors import ConfigError, SessionError
 from ccmma_cli.groups import unique_ints
 from ccmma_cli.result import CalibrationModel
-from ccmma_cli.session import Session
+from ccmma_cli.session import Session, content_sha256
 from ccmma_cli.spec import Spec, decide, overall
 from ccmma_cli.thermal import Scales, log_policy
 from ccmma_cli.verify import check_arm
@@ -44,19 +44,27 @@ def fitted_sessions(cal: CalibrationModel) -> dict[str, tuple[str, str]]:
     entries += [((pr.get("tip") or {}).get("session"), "the session the probe's tip diameter was fitted to")]
     out = {}
     for entry, role in entries:
-        if isinstance(entry, dict) and isinstance(entry.get("sha256"), str) and entry["sha256"]:
-            out.setdefault(entry["sha256"], (str(entry.get("path") or s.get("path") or ""), role))
+        if not isinstance(entry, dict):
+            continue
+        where = (str(entry.get("path") or s.get("path") or ""), role)
+        if isinstance(entry.get("sha256"), str) and entry["sha256"]:
+            out.setdefault(entry["sha256"], where)
+        # the same data saved or imported again has new bytes but the same content
+        if isinstance(entry.get("content_sha256"), str) and entry["content_sha256"]:
+            out.setdefault("content:" + entry["content_sha256"], where)
     return out
 
 
 def require_held_out(cal: CalibrationModel, sessions: list[Session]) -> None:
     """Refuse a session the calibration was fitted to (docs/METROLOGY.md, "Acceptance tests"): the
-    same bytes under any name."""
+    same bytes under any name, or the same readings, holes and placements saved or imported again
+    (content_sha256; a subset of them is not caught)."""
     from pathlib import Path
     fitted = fitted_sessions(cal)
     for s in sessions:
-        if s.sha256 and s.sha256 in fitted:
-            was, role = fitted[s.sha256]
+        key = s.sha256 if s.sha256 and s.sha256 in fitted else "content:" + content_sha256(s)
+        if key in fitted:
+            was, role = fitted[key]
             # a copy under another name is the same data: say where the calibration read it
             named = f", recorded there as {was}" if was and Path(was).resolve() != Path(s.source).resolve() else ""
             raise NotHeldOutError(
@@ -149,11 +157,6 @@ def board_rows(cal: CalibrationModel, session: Session, spec: Spec, pairs=None) 
             length = float(np.linalg.norm(session.board_positions_mm[b] - session.board_positions_mm[a]))
             rows.append(_row("E_UNI", session, p, (a, b), length, e.size, 1000.0 * float(np.max(np.abs(e))),
                              spec.mpe_length_um(length), spec.u_length_um))
-    if not rows:
-        raise SessionError("no length can be tested: every placement of this session has one probed hole, and "
-                           "E_UNI needs two", path=session.source, field="/hole",
-                           fix="probe at least two holes of the board in a placement (the default pairs are the end "
-                               "holes and the one nearest a third of the way)")
     for p in unique_ints(session.placement):
         for h in unique_ints(session.hole[session.placement == p]):
             pts = pos[(session.placement == p) & (session.hole == h)]
@@ -194,10 +197,19 @@ def accept(cal: CalibrationModel, sessions: list[Session], spec: Spec, pairs=Non
     for s in sessions:
         check_arm(cal, s)
     require_held_out(cal, sessions)
-    rows = []
+    rows, notes = [], []
     for s in sessions:
         rows += sphere_rows(cal, s, spec) if s.artefact == "sphere" else board_rows(cal, s, spec, pairs)
-    return {"decision": overall(r["decision"] for r in rows), "tests": rows}
+    boards = [s for s in sessions if s.artefact != "sphere"]
+    if boards and not any(r["test"] == "E_UNI" for r in rows):
+        # one cone probed from many articulations is an L_DIA test; a decision from it alone must
+        # not read as if the lengths had passed too
+        notes.append("E_UNI not tested: every placement of the board sessions has one probed hole (a length needs "
+                     "two); the decision covers the other tests only")
+    doc = {"decision": overall(r["decision"] for r in rows), "tests": rows}
+    if notes:
+        doc["notes"] = notes
+    return doc
 
 
 def worst(doc: dict, test: str) -> dict | None:

@@ -159,12 +159,13 @@ def plausibility(arm: ArmModel, x: np.ndarray, free: np.ndarray, lower: np.ndarr
 
 def length_scale(arm: ArmModel, x: np.ndarray, free: np.ndarray) -> tuple[float, bool] | None:
     """The common scale of the fitted long links (least squares of error on nominal, over the free
-    l of links >= MIN_NOMINAL_MM) and whether every one of them is off in that direction; None
+    l and d of at least MIN_NOMINAL_MM) and whether every one of them is off in that direction; None
     when no long link is free. A board whose distances are off by a factor makes every link off
     by that factor."""
     table = np.asarray(x).reshape(arm.n_joints, 5)
+    # l and d alike: the 6- and 7-axis arms' long members are offsets d (d3 = 600, d5 = 550 mm)
     lengths = [(arm.nominal[j, f], table[j, f]) for j, f in (divmod(int(k), 5) for k in free)
-               if FIELDS[f] == "l" and abs(arm.nominal[j, f]) >= MIN_NOMINAL_MM]
+               if FIELDS[f] in ("l", "d") and abs(arm.nominal[j, f]) >= MIN_NOMINAL_MM]
     if not lengths:
         return None
     nom = np.array([a for a, _ in lengths])

@@ -625,8 +625,8 @@ def measure(
             pu = unc.point_uncertainty(cal, data.readings, draws=draws, seed=seed)
             extra = {**unc.point_columns(pu), **data.extra}
             stated = unc.point_summary(pu)
-            if (weak := unc.unidentified_warning(cal)) is not None:
-                warnings.append(weak)
+            if (weak := unc.unidentified_note(cal)) is not None:
+                stated["note"] = weak
         columns = m.write_points(output, points, extra, force=force, inputs=inputs)
         for w in warnings:
             err.print(f"warning: {w}")
@@ -646,6 +646,8 @@ def measure(
             _note(f"uncertainty: JCGM 101 Monte Carlo, {stated['draws']} draws, seed {stated['seed']}; "
                   f"{stated['noise_description']}; U95 (radius of the 95 % sphere) median "
                   f"{stated['U95_mm_median']:.4f} mm, max {stated['U95_mm_max']:.4f} mm")
+            if "note" in stated:
+                _note(stated["note"])
         _note(f"wrote {output}: {points.shape[0]} points, arm {cal.arm.name}")
 
 

@@ -227,6 +227,8 @@ def probe_document(fit: ProbeFit, previous_tool_mm, calibration_path: str, calib
                 "hole": row["hole"], "samples": row["samples"]}
 
     from pathlib import Path
+
+    from ccmma_cli.session import content_sha256
     return {
         "tool_mm": [float(v) for v in fit.tool_mm],
         "previous_tool_mm": [float(v) for v in previous_tool_mm],
@@ -244,8 +246,8 @@ def probe_document(fit: ProbeFit, previous_tool_mm, calibration_path: str, calib
                     "degrees_of_freedom": fit.scatter_dof},
         "revolute_span_deg": fit.revolute_span_deg,
         "calibration": {"path": str(Path(calibration_path).resolve()), "sha256": calibration_sha256},
-        "sessions": [{"path": str(Path(s.source).resolve()), "sha256": s.sha256, "samples": s.n_samples}
-                     for s in sessions],
+        "sessions": [{"path": str(Path(s.source).resolve()), "sha256": s.sha256,
+                      "content_sha256": content_sha256(s), "samples": s.n_samples} for s in sessions],
     }
 
 
@@ -291,18 +293,32 @@ def plausibility(probe_doc: dict, arm: ArmModel, residual_scatter_mm) -> tuple[C
     return improved, scatter, moved
 
 
-def likely_causes(checks, probe_doc: dict) -> list[str]:
-    """Sentences that name what most probably went wrong with the probe session, for failed checks."""
+def likely_causes(checks, probe_doc: dict, fixed_reasons: dict | None = None) -> list[str]:
+    """Sentences that name what most probably went wrong with the probe session, for failed checks.
+    `fixed_reasons`: the arm calibration's (name -> reason)."""
     failed = {c.name for c in checks if not c.passed}
     if not failed:
         return []
     causes = []
+    # a calibration made with a tip on the last axis cannot see the errors that only an offset tip
+    # feels (alpha and beta of the last joint): an offset probe then scatters the holes however good
+    # the session (78 of 262 correct sessions of offset probes on the 4-axis arms failed here)
+    blind = sorted(k for k, r in (fixed_reasons or {}).items()
+                   if isinstance(r, str) and "does not move the probe tip" in r)
+    old_tool = np.asarray(probe_doc["previous_tool_mm"], float)
+    new_tool = np.asarray(probe_doc["tool_mm"], float)
+    if blind and np.linalg.norm(new_tool - old_tool) > 0 and f"{CHECK_PREFIX}scatter" in failed:
+        causes.append(f"the arm's calibration fixed {', '.join(blind)} because its probe's tip did not move with them "
+                      f"(tool offset {np.round(old_tool, 3).tolist()} mm); this probe's offset "
+                      f"{np.round(new_tool, 3).tolist()} mm does, and those errors are not known: calibrate the arm "
+                      "again with this probe on it")
     span = probe_doc.get("revolute_span_deg")
-    if span is not None and span < NARROW_SPAN_DEG:
+    narrow = span is not None and span < NARROW_SPAN_DEG
+    if narrow:
         causes.append(f"angle unit: the probe session's revolute readings span at most {span:.2f} deg, far less than "
                       "probing a hole from many articulations turns the joints; were radians imported as degrees? "
                       "Import the log again with the right --angle-unit")
-    if not causes:
+    if not narrow:       # beside the calibration's blind errors, if any: both can be true
         sc = probe_doc["scatter"]
         causes.append(f"the probe session does not fit this calibration's arm: its holes scatter "
                       f"{sc['after_mm']:.4g} mm per coordinate with the best tip offset. Is it a session of another "

@@ -203,6 +203,8 @@ def accept(doc: dict) -> None:
             out.print(f"{test}: {what} {w['value_um']:.2f} um in {Path(w['session']).name} {where}{holes} "
                       f"(MPE {w['mpe_um']:.2f} um, U {w['u_um']:.2f} um): {w['decision']}")
     counts = {d: sum(r["decision"] == d for r in doc["tests"]) for d in DECISION_STYLE}
+    for note in doc.get("notes", []):
+        out.print(f"note: {note}")
     out.print(f"decision: {doc['decision'].upper()} ({counts['conforms']} conform, {counts['undecided']} undecided, "
               f"{counts['does-not-conform']} do not conform)")
 

@@ -28,7 +28,7 @@ from ccmma_cli.arm import FIELDS, ArmModel, arm_from_dict, errors_from_dict, err
 from ccmma_cli.atomic import Kind, atomic_outputs, hdf5_file, in_folder
 from ccmma_cli.errors import CalibrationError, ConfigError
 from ccmma_cli.groups import unique_ints
-from ccmma_cli.session import Session, group_keys
+from ccmma_cli.session import Session, content_sha256, group_keys
 
 if TYPE_CHECKING:     # only annotations: readers of a calibration (report) need no kernels
     from ccmma_cli.calibration import Calibration
@@ -105,6 +105,9 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
     names = cal.arm.parameter_names
     g = cal.gsaa
     placements = [int(p) for p in unique_ints(session.placement)]
+    # of what was measured, not of the file (pooled files carry their own): accept refuses the
+    # same data saved or imported again
+    content = "" if session.files else content_sha256(session)
     doc = {
         "format": CALIBRATION_FORMAT,
         "format_version": CALIBRATION_FORMAT_VERSION,
@@ -157,9 +160,10 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
         "session": {
             "path": "" if session.files or not session.source else str(Path(session.source).resolve()),
             "sha256": "" if session.files else session_sha256,
+            "content_sha256": content,
             "files": list(session.files) or [{"path": str(Path(session.source).resolve()) if session.source else "",
-                                               "sha256": session_sha256, "samples": session.n_samples,
-                                               "placements": placements}],
+                                               "sha256": session_sha256, "content_sha256": content,
+                                               "samples": session.n_samples, "placements": placements}],
             "samples": session.n_samples,
             "samples_used": int(cal.used.sum()),
             "placements": len(placements),
@@ -368,7 +372,7 @@ def _record_probe_checks(doc: dict, base: CalibrationModel) -> None:
     replaces that probe's checks and causes rather than adding to them."""
     from ccmma_cli import probe
     checks = probe.plausibility(doc["probe"], base.arm, base.document.get("residual_scatter_mm"))
-    causes = probe.likely_causes(checks, doc["probe"])
+    causes = probe.likely_causes(checks, doc["probe"], base.document.get("fixed_reasons"))
     old = base.document.get("checks") or []
     arm_checks = [c for c in old if not str(c.get("name", "")).startswith(probe.CHECK_PREFIX)]
     plausible = base.document.get("plausible")

@@ -484,19 +484,43 @@ def require_board(session: Session, command: str = "calibrate") -> None:
                                "P_FORM) and 'ccmma measure'")
 
 
+def content_sha256(session: Session) -> str:
+    """Hex SHA-256 of what a session measured, not of its file: the readings as read (float64,
+    mm / rad), the hole and placement numbers (int64) and, for a sphere session, the sphere
+    numbers, with their shapes. A file saved again, or imported again from the same log, has new
+    bytes (a new `created`, other attributes) but the same content hash."""
+    digest = hashlib.sha256()
+    arrays = [np.asarray(session.readings, dtype=np.float64), np.asarray(session.hole, dtype=np.int64)]
+    if session.placement is not None:
+        arrays.append(np.asarray(session.placement, dtype=np.int64))
+    if session.sphere_index is not None:
+        arrays.append(np.asarray(session.sphere_index, dtype=np.int64))
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        digest.update(repr((a.dtype.str, a.shape)).encode())
+        digest.update(memoryview(a).cast("B"))
+    return digest.hexdigest()
+
+
 def refuse_repeated_files(sessions) -> None:
-    """The same file's bytes (one file given twice, or a copy of it) in one calibration would count
-    every sample twice: the degrees of freedom doubled and every stated uncertainty shrunk by
-    sqrt(2), with nothing new measured. For sessions read from files (Session.sha256 is of the
-    bytes read); a Session derived in memory keeps its file's hash, so pool_sessions itself does
-    not ask."""
+    """The same measurement twice in one calibration (one file given twice, a copy of it, or the
+    same data saved or imported again: Session.sha256 or content_sha256 equal) would count every
+    sample twice: the degrees of freedom doubled and every stated uncertainty shrunk by sqrt(2),
+    with nothing new measured. For sessions read from files; a Session derived in memory keeps its
+    file's hash, so pool_sessions itself does not ask."""
+    sessions = list(sessions)
+    if len(sessions) < 2:
+        return
     seen: dict[str, str] = {}
     for s in sessions:
-        if s.sha256 and s.sha256 in seen:
-            raise SessionError(f"this file has the same contents (SHA-256) as {seen[s.sha256]}, given before it: its "
-                               "samples would be counted twice", path=s.source, field="/",
-                               fix="give each session file once; a copy of a session is not a new session")
-        seen[s.sha256] = s.source
+        for key in (s.sha256, "content:" + content_sha256(s)):
+            if key and key != "content:" and key in seen:
+                what = "the same contents (SHA-256)" if not key.startswith("content:") else \
+                    "the same readings, holes and placements (saved or imported again)"
+                raise SessionError(f"this file has {what} as {seen[key]}, given before it: its samples would be "
+                                   "counted twice", path=s.source, field="/",
+                                   fix="give each session once; a copy of a session is not a new session")
+            seen.setdefault(key, s.source)
 
 
 def pool_sessions(sessions: list[Session]) -> Session:
@@ -523,7 +547,8 @@ def pool_sessions(sessions: list[Session]) -> Session:
         for p in local:
             boards[int(p) + offset] = s.board_positions_mm
             factors[int(p) + offset] = board_scale(s.board_cte_per_K, s.board_temperature_C, int(p))
-        files.append({"path": str(Path(s.source).resolve()), "sha256": s.sha256, "samples": s.n_samples,
+        files.append({"path": str(Path(s.source).resolve()), "sha256": s.sha256,
+                      "content_sha256": content_sha256(s), "samples": s.n_samples,
                       "placements": [int(p) + offset for p in local],
                       "temperatures": s.has_temperatures})
         readings.append(s.readings)

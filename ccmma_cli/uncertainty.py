@@ -406,7 +406,7 @@ def range_warnings(cal: CalibrationModel, readings: np.ndarray) -> list[str]:
     return out
 
 
-def unidentified_warning(cal: CalibrationModel) -> str | None:
+def unidentified_note(cal: CalibrationModel) -> str | None:
     """For a stated point uncertainty: the errors the calibration fixed at zero as too weak in its
     session (not the exactly unobservable ones, which move every point alike): their true values
     can bend the measured points in ways the session could not see, and U95, which draws only the
@@ -414,12 +414,14 @@ def unidentified_warning(cal: CalibrationModel) -> str | None:
     horizontal board (alpha1, beta1, beta2 too weak): 0.33 of a held-out session's points within
     their U95 of the truth after one rigid alignment (median error 0.061 mm against a U95 of
     0.049), the rest off mostly in z; calibrated with a second, rising placement (beta1 too weak):
-    0.97. Lengths see little of it (their coverage stays about 0.9), so verify does not warn."""
+    0.97; but in 24 other correct layouts (two placements, a tilted board, ...) 0.93-1.00. So it
+    is a note of what U95 leaves out, not a warning. Lengths see little of it: verify says nothing."""
     reasons = cal.document.get("fixed_reasons") or {}
     weak = [k for k, r in reasons.items() if isinstance(r, str) and r.startswith("too weak")]
     if not weak:
         return None
-    return (f"the stated U95 counts the identified errors only: {', '.join(weak)} were fixed at zero as too weak in "
-            "the calibration's session, and their true values can move points beyond it (a calibration of the "
-            "paper's arm on one horizontal board had 0.33 of the points within U95, one with a second, rising "
-            "placement 0.97); plan a calibration that identifies them (ccmma plan)")
+    were = "was" if len(weak) == 1 else "were"
+    return (f"the stated U95 counts the identified errors only: {', '.join(weak)} {were} fixed at zero as too weak "
+            "in the calibration's session, and their true values can move points beyond it (after a calibration "
+            "of the paper's arm on one horizontal board 0.33 of the points were within U95, with a second, rising "
+            "placement 0.97); ccmma plan shows which placements identify them")

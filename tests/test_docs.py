@@ -518,7 +518,7 @@ def test_golden_file_keys_are_documented():
 
 def test_session_fields_are_documented():
     attrs = set(keys_in(section("FORMATS.md", "2.1")))
-    assert attrs == {"format", "format_version", "arm", "created", *META_KEYS}
+    assert attrs == {"format", "format_version", "arm", "created", "written_by", *META_KEYS}
     documented = set()
     for row in _md_table(section("FORMATS.md", "2.2")) + _md_table(section("FORMATS.md", "2.3")):
         names = re.findall(r"`([^`]+)`", row[0])

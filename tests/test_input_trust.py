@@ -254,11 +254,16 @@ def test_accept_tests_no_length_on_a_placement_of_one_hole(work):
                     f[name].attrs[k] = v
         del f["truth"]
     one = _edit(held, work / "one.h5", only_hole_0)
-    assert_refused(_accept(work / "C.yaml", one), "no length can be tested", "one probed hole")
+    import json
+    r = _accept(work / "C.yaml", one)
+    assert r.exit_code in (0, 1), r.output
+    doc = json.loads(r.stdout)
+    assert [t["test"] for t in doc["tests"]] == ["L_DIA"]       # one cone: an L_DIA test, no length
+    assert any("E_UNI not tested" in n for n in doc["notes"]), doc
     r = _accept(work / "C.yaml", held)
     assert r.exit_code in (0, 1), r.output
-    import json
     rows = json.loads(r.stdout)["tests"]
+    assert "notes" not in json.loads(r.stdout)
     assert all(t["holes"][0] != t["holes"][1] for t in rows if t["test"] == "E_UNI")
 
 
@@ -308,3 +313,48 @@ def test_a_hole_of_three_probings_draws_its_centroid_from_the_t():
         scale = np.sqrt(np.var(p[:, 0], ddof=1) / 3)           # the t's scale for the x projection
         q = np.quantile(np.abs(draws[:, g, 0]), 0.95) / scale
         assert q == pytest.approx(4.303, rel=0.06), (g, q)
+
+
+def test_the_same_data_saved_again_is_the_same_session(work):
+    """Review of the fix: the held-out and the repeated-file checks compared file bytes only, so a
+    session saved again (a new `created`) or imported again from its log passed both: accept said
+    CONFORMS on the calibration's own data, and calibrate counted every sample twice."""
+    from ccmma_cli.session import write_session
+    again = work / "again.h5"
+    write_session(again, read_session(work / "s.h5"))                 # new bytes, the same data
+    assert digest(again) != digest(work / "s.h5")
+    assert_refused(_accept(work / "C.yaml", again), "one the calibration", "was fitted to")
+    assert_refused(run("calibrate", work / "s.h5", again, "-o", work / "T", "-q"),
+                   "the same readings, holes and placements", "counted twice")
+    doc = yaml.safe_load((work / "C.yaml").read_text())
+    assert len(doc["session"]["content_sha256"]) == 64
+    assert doc["session"]["files"][0]["content_sha256"] == doc["session"]["content_sha256"]
+
+
+def test_a_pitch_error_is_noted_on_the_arms_whose_long_members_are_offsets(work):
+    """Review of the fix: the scale note looked at link lengths l only, and the 6- and 7-axis arms'
+    long members are offsets d (d3 = 600, d5 = 550 mm): a 0.1 % pitch error passed with no note."""
+    from ccmma_cli import checks
+    arm = load_arm("aacmm-6axis")
+    x = np.zeros(5 * arm.n_joints)
+    long_d = [j for j in range(arm.n_joints) if abs(arm.nominal[j, 1]) >= checks.MIN_NOMINAL_MM]
+    assert long_d
+    free = np.array([5 * j + 1 for j in long_d])
+    x[free] = 0.001 * arm.nominal[long_d, 1]
+    assert checks.scale_note(arm, x, free, 100.1, False) is not None
+    assert checks.scale_note(arm, np.zeros_like(x), free, 100.0, False) is None
+
+
+def test_a_probe_the_arm_calibration_could_not_see_names_the_arm_calibration(work):
+    """Review of the fix: an offset probe (0, 0, 150) on an arm calibrated with its tip on the last
+    axis fails probe_scatter (the calibration fixed alpha4 and beta4: they did not move that tip);
+    the cause named another arm or wrong labels instead."""
+    p = work / "pz.h5"
+    assert run("simulate", "-o", p, "--tool-mm", "0,0,150", "--seed", 1, "--poses-per-hole", 10, "--holes", 4,
+               "-q").exit_code == 0
+    r = run("probe", work / "C.yaml", p, "-o", work / "PZ", "-q")
+    assert r.exit_code == 1, r.output
+    doc = yaml.safe_load((work / "PZ.yaml").read_text())
+    assert any(c["name"] == "probe_scatter" and c["verdict"] == "fail" for c in doc["checks"])
+    assert doc["likely_causes"][0].startswith("the arm's calibration fixed alpha4, beta4")
+    assert "calibrate the arm again with this probe" in doc["likely_causes"][0]
