@@ -325,30 +325,36 @@ def commit_new(pairs: Sequence[tuple[Path, Path]]) -> None:
         raise
 
 
-def commit_replacing(pairs: Sequence[tuple[Path, Path]]) -> None:
+def commit_replacing(pairs: Sequence[tuple[Path, Path]], existing: Sequence[bool]) -> None:
     """--force: rename each finished temporary over its output, in the order given, all or none.
     An output that exists is first hard-linked to a backup name beside it, so that when a later
     rename fails (a disk error) the ones already done are put back: a pair of which one file is
     new and one old is what the readers refuse, and a set of goldens half updated is what the
     error would then hide. Without hard links on that file system there is no backup, and an
-    output replaced before the failure stays replaced (the error says the outputs may disagree)."""
-    done: list[tuple[Path, Path | None, bool]] = []      # (final, backup, existed)
+    output replaced before the failure stays replaced (the error says the outputs may disagree).
+    An output that did not exist when the guard last looked (`existing`, in the order of `pairs`)
+    is committed by link as without --force (`_link_new`): --force replaces a previous output of
+    the command's kind, not a file another run created in the moment since."""
+    done: list[tuple[Path, Path | None, bool, tuple[int, int]]] = []      # (final, backup, existed, ours)
     backups: list[Path] = []
     try:
-        for tmp, final in pairs:
-            existed = os.path.lexists(final)
+        for (tmp, final), existed in zip(pairs, existing, strict=True):
             backup = _backup(final) if existed else None
             if backup is not None:
                 backups.append(backup)
-            os.replace(tmp, final)
-            done.append((final, backup, existed))
+            st = os.stat(tmp)
+            if existed:
+                os.replace(tmp, final)
+            else:
+                _link_new(tmp, final)
+            done.append((final, backup, existed, (st.st_dev, st.st_ino)))
     except BaseException:
-        for final, backup, existed in reversed(done):
+        for final, backup, existed, ours in reversed(done):
             with contextlib.suppress(OSError):
                 if backup is not None:
                     os.replace(backup, final)
-                elif not existed:
-                    os.unlink(final)
+                elif not existed and (os.lstat(final).st_dev, os.lstat(final).st_ino) == ours:
+                    os.unlink(final)        # ours, new: the temporary (or nothing) holds it still
         raise
     finally:
         for backup in backups:
@@ -401,10 +407,15 @@ def atomic_outputs(targets: Sequence[tuple[str | os.PathLike, Kind]], force: boo
             current = final
             with open(tmp, "rb+") as fh:
                 os.fsync(fh.fileno())
+        # what exists before the last look: a name that appears from here on is another run's
+        existing = [os.path.lexists(f) for f in finals]
         guard(targets, inputs, force)           # nothing appeared or changed kind meanwhile
         with sigint_deferred():
             if force:
-                commit_replacing(list(zip(temps, finals, strict=True)))
+                try:
+                    commit_replacing(list(zip(temps, finals, strict=True)), existing)
+                except FileExistsError as exc:
+                    raise taken_meanwhile(named_final(exc, temps, finals, finals[0])) from exc
             else:
                 # the guard found no output there: commit by link, so a run that wrote the same
                 # name after that check is refused here instead of overwritten

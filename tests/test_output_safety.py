@@ -213,6 +213,14 @@ def test_4_a_new_output_taken_meanwhile_is_not_overwritten(tmp_path, monkeypatch
     assert exc.value.path == str(yml)
     assert not h5.exists() and yml.read_text() == "test: the other run's\n" and _leftovers(tmp_path) == []
 
+    # --force replaces a previous output, not one another run created after the guard looked
+    forced = tmp_path / "forced.txt"
+    _racing_guard(monkeypatch, forced)
+    with pytest.raises(OutputError, match="created by another program"):
+        with atomic.atomic_output(forced, PLAIN, force=True) as tmp:
+            tmp.write_text("test: ours\n")
+    assert forced.read_text() == "test: the other run's\n" and _leftovers(tmp_path) == []
+
     # no race: written; --force still replaces a previous output of the same kind
     monkeypatch.setattr(atomic, "guard", REAL_GUARD)
     new = tmp_path / "new.txt"
