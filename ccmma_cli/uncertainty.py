@@ -55,6 +55,7 @@ MIN_T_PROBINGS = 2      # a hole's centroid is drawn from the t with n - 1 degre
 # check uses the normal N(0, S/n), which under-states such a hole (it is a cross-check only)
 MIN_FINITE_T_VARIANCE = 4
 RANGE_MARGIN = 0.01     # of a joint's span in the calibration's session: poses within it are inside the range
+MOSTLY_OUTSIDE = 0.5    # a share of poses outside the range beyond which the columns or the arm are suspect
 
 
 @dataclass(frozen=True, eq=False)
@@ -402,7 +403,11 @@ def range_warnings(cal: CalibrationModel, readings: np.ndarray) -> list[str]:
             out.append(f"joint {j + 1} ({cal.arm.joint_names[j]}): {outside} of {q.shape[0]} pose(s) outside the "
                        f"range the calibration saw [{k(lo):.6g}, {k(hi):.6g}] {unit} (seen {k(q[:, j].min()):.6g} to "
                        f"{k(q[:, j].max()):.6g}); errors its session could not identify may matter there and the "
-                       "stated uncertainty does not include them")
+                       "stated uncertainty does not include them"
+                       # a log mostly outside is more likely another order of columns, or another arm's,
+                       # than poses beyond the calibration (swapped q2/q3: 626 of 800 outside, points wrong)
+                       + ("; that is most of the poses: are the log's columns in the arm's joint order, and is it "
+                          "this arm's log?" if outside > MOSTLY_OUTSIDE * q.shape[0] else ""))
     return out
 
 

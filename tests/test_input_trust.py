@@ -358,3 +358,16 @@ def test_a_probe_the_arm_calibration_could_not_see_names_the_arm_calibration(wor
     assert any(c["name"] == "probe_scatter" and c["verdict"] == "fail" for c in doc["checks"])
     assert doc["likely_causes"][0].startswith("the arm's calibration fixed alpha4, beta4")
     assert "calibrate the arm again with this probe" in doc["likely_causes"][0]
+
+
+def test_a_log_mostly_outside_the_calibrated_range_asks_about_its_columns(work):
+    """Review of the fix: `measure` on a log with q2 and q3 swapped (units right) exited 0 with a
+    range warning on 626 of 800 poses and wrong points; it did not say what most likely happened."""
+    from ccmma_cli import uncertainty as unc
+    from ccmma_cli.result import read_calibration
+    cal = read_calibration(work / "C.yaml")
+    q = read_session(work / "s.h5").readings.copy()
+    assert not any("joint order" in w for w in unc.range_warnings(cal, q))
+    q[:, [1, 2]] = q[:, [2, 1]]
+    warnings = unc.range_warnings(cal, q)
+    assert any("most of the poses" in w and "joint order" in w for w in warnings), warnings
