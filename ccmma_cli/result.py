@@ -55,11 +55,11 @@ def plain(obj):
 
 
 def output_paths(name: str | os.PathLike, default: str = "calibration") -> tuple[Path, Path]:
-    """`-o NAME` -> (NAME.yaml, NAME.h5); a trailing .yaml/.h5 on NAME is dropped. `-o FOLDER/`
+    """`-o NAME` -> (NAME.yaml, NAME.h5); a trailing .yaml/.yml/.h5 (any case) on NAME is dropped. `-o FOLDER/`
     (an existing folder, or a trailing slash) means FOLDER/default."""
     base = str(in_folder(name, default))
     for suffix in (".yaml", ".yml", ".h5"):
-        if base.endswith(suffix):
+        if base.lower().endswith(suffix):   # any case: "-o N.H5" meant N, not N.H5.yaml and N.H5.h5
             base = base[: -len(suffix)]
     return Path(base + ".yaml"), Path(base + ".h5")
 

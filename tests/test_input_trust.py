@@ -371,3 +371,11 @@ def test_a_log_mostly_outside_the_calibrated_range_asks_about_its_columns(work):
     q[:, [1, 2]] = q[:, [2, 1]]
     warnings = unc.range_warnings(cal, q)
     assert any("most of the poses" in w and "joint order" in w for w in warnings), warnings
+
+
+def test_a_name_ending_in_an_upper_case_suffix_is_the_name():
+    """`-o n5.H5` wrote n5.H5.yaml and n5.H5.h5."""
+    from ccmma_cli.result import output_paths
+    assert output_paths("n5.H5") == (Path("n5.yaml"), Path("n5.h5"))
+    assert output_paths("n3.yml") == (Path("n3.yaml"), Path("n3.h5"))
+    assert output_paths("plain") == (Path("plain.yaml"), Path("plain.h5"))
