@@ -306,10 +306,23 @@ def resolve_config(name_or_path: str | os.PathLike, kind: str = "arm") -> Path:
         for cand in (d / f"{stem}.yaml", d / f"{stem}.yml"):
             if cand.is_file():
                 return cand
-    known = sorted({c.stem for d in config_dirs() if d.is_dir() for c in d.glob("*.y*ml")})
+    found = {c for d in config_dirs() if d.is_dir() for c in d.glob("*.y*ml")}
+    # list the configs of the kind asked for (an arm's name is no optimizer config); all when
+    # none declares it
+    of_kind = {c for c in found if _declared_format(c) == f"ccmma-{kind}"}
+    known = sorted({c.stem for c in (of_kind or found)})
     raise ConfigError(f"no {kind} config named '{name_or_path}' (looked in "
                       f"{', '.join(str(d) for d in config_dirs())})", path=name_or_path,
                       fix=f"give a path to a YAML file or one of: {', '.join(known) or 'none found'}")
+
+
+def _declared_format(path: Path) -> str | None:
+    """The `format:` a YAML file declares at the top level (a plain text scan, no parse)."""
+    try:
+        m = re.search(r"^format:\s*([\w-]+)", path.read_text(encoding="utf-8", errors="replace"), re.MULTILINE)
+    except OSError:
+        return None
+    return m.group(1) if m else None
 
 
 class _StrictLoader(yaml.SafeLoader):

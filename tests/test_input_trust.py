@@ -379,3 +379,13 @@ def test_a_name_ending_in_an_upper_case_suffix_is_the_name():
     assert output_paths("n5.H5") == (Path("n5.yaml"), Path("n5.h5"))
     assert output_paths("n3.yml") == (Path("n3.yaml"), Path("n3.h5"))
     assert output_paths("plain") == (Path("plain.yaml"), Path("plain.h5"))
+
+
+def test_an_unknown_config_name_lists_the_configs_of_its_kind(work):
+    """`--config nonesuch` listed the arm configs and the specification as optimizer configs."""
+    r = run("calibrate", work / "s.h5", "--config", "nonesuch", "-o", work / "Q", "-q")
+    text = " ".join(r.output.split())
+    assert r.exit_code == 2 and "one of: gsaa, gsaa-unknown-zeros, gsaa-wide." in text, text
+    r = run("calibrate", work / "s.h5", "--arm", "nonesuch", "-o", work / "Q", "-q")
+    text = " ".join(r.output.split())
+    assert r.exit_code == 2 and "ccmma-4dof" in text and "gsaa" not in text.split("one of:")[1], text
