@@ -37,6 +37,8 @@ TEMP_PREFIX = ".ccmma-tmp-"
 _TEMP_NAME = re.compile(r"^\.ccmma-tmp-(\d+)-")
 # .ccmma-tmp-<pid>-old-<random>/NAME: a folder NAME moved aside while its replacement is renamed in
 OLD_TAG = "old-"
+# .ccmma-tmp-<pid>-bak-<random>SUFFIX: a hard link to an output a --force commit is about to replace
+BAK_TAG = "bak-"
 
 
 @dataclass(frozen=True)
@@ -64,8 +66,9 @@ def _restore_old(entry: Path, is_ours: Callable[[Path], bool] | None) -> bool:
     """A `.ccmma-tmp-<pid>-old-*` holder of a killed run: the folder it holds is put back under its
     own name when that name is free (the run died between moving it aside and renaming its
     replacement in: it is the only copy), deleted when `is_ours` says both it and what now stands
-    under its name are ccmma's (the replacement is in place), else left alone: a folder or file
-    the user made under that name meanwhile is no replacement, and deleting the held report then
+    under its name are ccmma's and that is not empty (the replacement is in place), else left
+    alone: a folder or file the user made under that name meanwhile (an empty one too, as for
+    `report -o` into a folder made first) is no replacement, and deleting the held report then
     lost its only copy. True when the holder is gone."""
     children = list(entry.iterdir())
     if not children:
@@ -77,8 +80,8 @@ def _restore_old(entry: Path, is_ours: Callable[[Path], bool] | None) -> bool:
     target = entry.parent / child.name
     if not os.path.lexists(target):
         os.rename(child, target)
-    elif (is_ours is not None and not target.is_symlink() and target.is_dir() and is_ours(target)
-          and is_ours(child)):
+    elif (is_ours is not None and not target.is_symlink() and target.is_dir() and any(target.iterdir())
+          and is_ours(target) and is_ours(child)):
         shutil.rmtree(child)
     else:
         return False
@@ -103,6 +106,11 @@ def remove_stale_temps(folder: Path, is_ours: Callable[[Path], bool] | None = No
         if m is None or _pid_alive(int(m.group(1))):
             continue
         try:
+            if entry.name[m.end():].startswith(BAK_TAG) and entry.is_file() and entry.stat().st_nlink == 1:
+                # the only copy of a previous output: a --force commit was killed after replacing
+                # it (its other backups still share their files' inodes). Kept, never deleted:
+                # DESIGN.md, "Files written together"
+                continue
             if entry.is_symlink() or entry.is_file():
                 entry.unlink()
             elif entry.name[m.end():].startswith(OLD_TAG) and entry.is_dir():
@@ -327,54 +335,82 @@ def commit_new(pairs: Sequence[tuple[Path, Path]]) -> None:
 
 def commit_replacing(pairs: Sequence[tuple[Path, Path]], existing: Sequence[bool]) -> None:
     """--force: rename each finished temporary over its output, in the order given, all or none.
-    An output that exists is first hard-linked to a backup name beside it, so that when a later
-    rename fails (a disk error) the ones already done are put back: a pair of which one file is
-    new and one old is what the readers refuse, and a set of goldens half updated is what the
-    error would then hide. Without hard links on that file system there is no backup, and an
-    output replaced before the failure stays replaced (the error says the outputs may disagree).
-    An output that did not exist when the guard last looked (`existing`, in the order of `pairs`)
-    is committed by link as without --force (`_link_new`): --force replaces a previous output of
-    the command's kind, not a file another run created in the moment since."""
+    Every output that exists is first given a backup beside it (a hard link, or a copy where
+    links are refused: vfat, SMB, or ext4's protected_hardlinks for another user's file), all of
+    them before the first rename, so that when a later rename fails the ones already done are put
+    back: a pair of which one file is new and one old is what the readers refuse, and a set of
+    goldens half updated is what the error would hide. A backup is removed only once the commit
+    succeeded or it was put back; one that could not be put back stays, and the error names it.
+    A SIGKILL between two renames leaves the replaced outputs' backups as their only copies
+    (remove_stale_temps keeps them). An output that did not exist when the guard last looked
+    (`existing`, in the order of `pairs`) is committed by link as without --force (`_link_new`):
+    --force replaces a previous output of the command's kind, not a file another run created in
+    the moment since."""
+    backups = [_backup(final) if existed else None for (_, final), existed in zip(pairs, existing, strict=True)]
     done: list[tuple[Path, Path | None, bool, tuple[int, int]]] = []      # (final, backup, existed, ours)
-    backups: list[Path] = []
+    keep: list[Path] = []                  # backups that are now the only copy of a previous output
     try:
-        for (tmp, final), existed in zip(pairs, existing, strict=True):
-            backup = _backup(final) if existed else None
-            if backup is not None:
-                backups.append(backup)
+        for (tmp, final), existed, backup in zip(pairs, existing, backups, strict=True):
             st = os.stat(tmp)
             if existed:
                 os.replace(tmp, final)
             else:
                 _link_new(tmp, final)
             done.append((final, backup, existed, (st.st_dev, st.st_ino)))
-    except BaseException:
+    except BaseException as exc:
+        lost = []
         for final, backup, existed, ours in reversed(done):
-            with contextlib.suppress(OSError):
+            try:
                 if backup is not None:
                     os.replace(backup, final)
-                elif not existed and (os.lstat(final).st_dev, os.lstat(final).st_ino) == ours:
-                    os.unlink(final)        # ours, new: the temporary (or nothing) holds it still
+                elif not existed:
+                    st = os.lstat(final)
+                    if (st.st_dev, st.st_ino) == ours:
+                        os.unlink(final)    # ours, new: nothing of the user's was there
+                else:
+                    lost.append(final)      # replaced, and no backup to put back
+            except OSError:
+                lost.append(final)
+                if backup is not None:
+                    keep.append(backup)
+        if lost and isinstance(exc, OSError):
+            kept = f"; the previous {'files are' if len(keep) > 1 else 'file is'} kept as " + \
+                ", ".join(str(b) for b in keep) if keep else ""
+            raise OutputError(f"writing failed ({exc.strerror or exc}) after {', '.join(str(f) for f in lost)} "
+                              f"had been replaced, and that could not be undone{kept}: the outputs of this run may "
+                              "disagree with each other", path=lost[0],
+                              fix="run the command again with --force once the cause is fixed") from exc
         raise
     finally:
         for backup in backups:
-            with contextlib.suppress(OSError):
-                os.unlink(backup)
+            if backup is not None and backup not in keep:
+                with contextlib.suppress(OSError):
+                    os.unlink(backup)
 
 
 def _backup(final: Path) -> Path | None:
-    """A hard link to `final` under a temporary name of this process (None without hard links)."""
+    """A hard link to `final` under a temporary name of this process, or a copy where the file
+    system refuses the link; None when neither can be made (then there is no roll-back)."""
     for _ in range(100):
-        backup = final.with_name(f"{TEMP_PREFIX}{os.getpid()}-bak-{secrets.token_hex(6)}{final.suffix}")
+        backup = final.with_name(f"{TEMP_PREFIX}{os.getpid()}-{BAK_TAG}{secrets.token_hex(6)}{final.suffix}")
         try:
             os.link(final, backup)
             return backup
         except FileExistsError:
             continue
         except OSError as exc:
-            if exc.errno in _NO_LINKS:
-                return None
-            raise
+            if exc.errno not in _NO_LINKS:
+                raise
+        try:
+            with open(final, "rb") as src, open(backup, "xb") as dst:
+                shutil.copyfileobj(src, dst, 1 << 20)
+            return backup
+        except FileExistsError:
+            continue
+        except OSError:
+            with contextlib.suppress(OSError):
+                os.unlink(backup)
+            return None
     return None
 
 

@@ -344,3 +344,89 @@ def test_a_loop_of_symbolic_links_is_one_paragraph(work):
     for args in (("report", "C.h5", "-o", "loop1/r"), ("calibrate", "s.h5", "-o", "loop1/x", "-q")):
         r = ccmma(work, *args)
         assert r.returncode == 2 and "Traceback" not in r.stderr, (args, r.returncode, r.stderr)
+
+
+def _old_pair(tmp_path):
+    a, b = tmp_path / "x.h5", tmp_path / "x.yaml"
+    a.write_text("test old-a\n")
+    b.write_text("test old-b\n")
+    return a, b
+
+
+def _force_pair(a, b):
+    with atomic.atomic_outputs([(a, PLAIN), (b, PLAIN)], force=True) as (ta, tb):
+        ta.write_text("test new-a\n")
+        tb.write_text("test new-b\n")
+
+
+def _failing_replace(monkeypatch, fail_temp: int, fail_backup: bool = False):
+    real, calls = os.replace, []
+
+    def replace(src, dst, *args, **kwargs):
+        name = os.path.basename(os.fspath(src))
+        if name.startswith(atomic.TEMP_PREFIX):
+            if f"-{atomic.BAK_TAG}" in name:
+                if fail_backup:
+                    raise OSError(errno.EIO, "injected EIO on the put-back", os.fspath(src))
+            else:
+                calls.append(dst)
+                if len(calls) == fail_temp:
+                    raise OSError(errno.EIO, "injected EIO", os.fspath(src))
+        return real(src, dst, *args, **kwargs)
+    monkeypatch.setattr(os, "replace", replace)
+
+
+@pytest.mark.parametrize("links", ["hard links", "no hard links"])
+def test_a_force_pair_is_put_back_with_or_without_hard_links(tmp_path, monkeypatch, links):
+    """Review of the fix: without hard links (vfat, SMB, protected_hardlinks) there was no backup,
+    and a failure on the second file left a new NAME.h5 beside the old NAME.yaml."""
+    if links == "no hard links":
+        def link(src, dst, *args, **kwargs):
+            raise OSError(errno.EPERM, os.strerror(errno.EPERM), src, None, dst)
+        monkeypatch.setattr(os, "link", link)
+    a, b = _old_pair(tmp_path)
+    _failing_replace(monkeypatch, fail_temp=2)
+    with pytest.raises(OutputError, match="injected EIO"):
+        _force_pair(a, b)
+    assert (a.read_text(), b.read_text()) == ("test old-a\n", "test old-b\n")
+    assert _leftovers(tmp_path) == []
+
+
+def test_a_backup_that_cannot_be_put_back_is_kept_and_named(tmp_path, monkeypatch):
+    """Review of the fix: when the put-back failed too, the backup was deleted anyway (the previous
+    NAME.h5 lost) and the message said nothing was written."""
+    a, b = _old_pair(tmp_path)
+    _failing_replace(monkeypatch, fail_temp=2, fail_backup=True)
+    with pytest.raises(OutputError, match="may disagree") as exc:
+        _force_pair(a, b)
+    kept = [p for p in tmp_path.iterdir() if f"-{atomic.BAK_TAG}" in p.name]
+    assert len(kept) == 1 and kept[0].read_text() == "test old-a\n" and str(kept[0]) in str(exc.value)
+    assert a.read_text() == "test new-a\n" and b.read_text() == "test old-b\n"
+
+
+def test_a_killed_commits_backup_that_is_the_only_copy_is_kept(tmp_path):
+    """Review of the fix: after a SIGKILL between the renames of a --force pair, the next writer's
+    cleanup deleted the backup that was the previous NAME.h5's only copy."""
+    a, b = _old_pair(tmp_path)
+    dead = 2 ** 22 + 17                                      # no such process
+    only = tmp_path / f"{atomic.TEMP_PREFIX}{dead}-{atomic.BAK_TAG}0123456789ab.h5"
+    only.write_text("test old-a\n")                          # nlink 1: x.h5 was replaced after it
+    shared = tmp_path / f"{atomic.TEMP_PREFIX}{dead}-{atomic.BAK_TAG}ba9876543210.yaml"
+    os.link(b, shared)                                       # nlink 2: x.yaml was not replaced yet
+    temp = tmp_path / f"{atomic.TEMP_PREFIX}{dead}-xyz.yaml"
+    temp.write_text("test new-b\n")
+    atomic.remove_stale_temps(tmp_path)
+    assert only.read_text() == "test old-a\n"
+    assert not shared.exists() and not temp.exists() and b.read_text() == "test old-b\n"
+
+
+def test_an_empty_folder_under_a_held_reports_name_is_no_replacement(work):
+    """Review of the fix: `mkdir rep` after a killed `report --force`, then any report run: the
+    empty folder counted as the replacement and the held report was deleted."""
+    old = _old_report(work)
+    r = ccmma_with_fault(work, "kill-after-old", "report", "C.h5", "-o", "rep", "--force", "-q")
+    assert r.returncode == -9, (r.returncode, r.stderr)
+    (work / "rep").mkdir()
+    assert ccmma(work, "report", "C.h5", "-o", "other", "-q").returncode == 0
+    held = [p for p in work.iterdir() if p.name.startswith(atomic.TEMP_PREFIX) and "-old-" in p.name]
+    assert len(held) == 1 and (held[0] / "rep" / "index.html").read_bytes() == old
