@@ -231,9 +231,8 @@ def guard(targets: Sequence[tuple[str | os.PathLike, Kind]], inputs: Sequence = 
     except (OSError, RuntimeError) as exc:
         raise path_failure(exc, paths[0]) from exc
     for i, a in enumerate(paths):
-        for j in range(i + 1, len(paths)):
-            b = paths[j]
-            if resolved[i] == resolved[j]:
+        for b, b_resolved in zip(paths[i + 1:], resolved[i + 1:], strict=True):
+            if resolved[i] == b_resolved:
                 raise OutputError(f"two outputs of one command are the same file ({b})", path=a,
                                   fix="choose another output name")
     return paths
@@ -310,42 +309,21 @@ def _link_new(tmp: Path, final: Path) -> None:
         os.replace(tmp, final)
 
 
-def commit_new(pairs: Sequence[tuple[Path, Path]]) -> None:
-    """Commit several finished temporaries to names that must not exist (`_link_new`), in the
-    order given, all or none: when one fails (its name was taken meanwhile, a disk error), the
-    ones already committed are taken back, each only while the name still holds our file."""
-    done: list[tuple[Path, Path, tuple[int, int]]] = []
-    try:
-        for tmp, final in pairs:
-            st = os.stat(tmp)
-            _link_new(tmp, final)
-            done.append((tmp, final, (st.st_dev, st.st_ino)))
-    except BaseException:
-        for tmp, final, ident in reversed(done):
-            with contextlib.suppress(OSError):
-                st = os.lstat(final)
-                if (st.st_dev, st.st_ino) != ident:
-                    continue                    # not ours any more: leave it
-                if os.path.lexists(tmp):
-                    os.unlink(final)            # linked: the temporary still holds the data
-                else:
-                    os.rename(final, tmp)       # renamed (no hard links here): move it back
-        raise
-
-
-def commit_replacing(pairs: Sequence[tuple[Path, Path]], existing: Sequence[bool]) -> None:
-    """--force: rename each finished temporary over its output, in the order given, all or none.
-    Every output that exists is first given a backup beside it (a hard link, or a copy where
-    links are refused: vfat, SMB, or ext4's protected_hardlinks for another user's file), all of
-    them before the first rename, so that when a later rename fails the ones already done are put
-    back: a pair of which one file is new and one old is what the readers refuse, and a set of
-    goldens half updated is what the error would hide. A backup is removed only once the commit
-    succeeded or it was put back; one that could not be put back stays, and the error names it.
-    A SIGKILL between two renames leaves the replaced outputs' backups as their only copies
-    (remove_stale_temps keeps them). An output that did not exist when the guard last looked
-    (`existing`, in the order of `pairs`) is committed by link as without --force (`_link_new`):
-    --force replaces a previous output of the command's kind, not a file another run created in
-    the moment since."""
+def commit(pairs: Sequence[tuple[Path, Path]], existing: Sequence[bool]) -> None:
+    """Give each finished temporary its output's name, in the order given, all or none. An output
+    that did not exist when the guard last looked (`existing`, in the order of `pairs`; all of
+    them without --force) is committed by link (`_link_new`), so that a run that took the name
+    meanwhile is refused (FileExistsError) instead of overwritten: --force replaces a previous
+    output of the command's kind, not a file another run just created. One that existed (--force)
+    is renamed over, after a backup beside it (a hard link, or a copy where links are refused:
+    vfat, SMB, or ext4's protected_hardlinks for another user's file), all of them made before the
+    first rename, so that when a later rename fails the ones already done are put back: a pair of
+    which one file is new and one old is what the readers refuse, and a set of goldens half
+    updated is what the error would hide. A backup is removed only once the commit succeeded or it
+    was put back; one that could not be put back stays, and the error names it. A SIGKILL between
+    two renames leaves the replaced outputs' backups as their only copies
+    (remove_stale_temps keeps them). On a failure the outputs already committed by link are
+    unlinked again, each only while the name still holds our file."""
     backups = [_backup(final) if existed else None for (_, final), existed in zip(pairs, existing, strict=True)]
     done: list[tuple[Path, Path | None, bool, tuple[int, int]]] = []      # (final, backup, existed, ours)
     keep: list[Path] = []                  # backups that are now the only copy of a previous output
@@ -364,7 +342,10 @@ def commit_replacing(pairs: Sequence[tuple[Path, Path]], existing: Sequence[bool
                 if backup is not None:
                     os.replace(backup, final)
                 elif not existed:
-                    st = os.lstat(final)
+                    try:
+                        st = os.lstat(final)
+                    except FileNotFoundError:
+                        continue            # gone already: nothing to take back
                     if (st.st_dev, st.st_ino) == ours:
                         os.unlink(final)    # ours, new: nothing of the user's was there
                 else:
@@ -424,7 +405,7 @@ def atomic_outputs(targets: Sequence[tuple[str | os.PathLike, Kind]], force: boo
                    inputs: Sequence = ()) -> Iterator[list[Path]]:
     """Several outputs that belong together: yield one temporary path per output; when the block
     succeeds, fsync them all, check the guard again, then rename them into place in the order
-    given, with Ctrl-C held back (without --force by os.link, all or none: see `commit_new`).
+    given, with Ctrl-C held back (all or none: see `commit`).
     Put the file that readers treat as the record (the YAML) last: after a SIGKILL between two
     renames (POSIX cannot rename two files as one step) the record is still the previous one, or
     absent, never newer than the data beside it. On failure nothing is renamed and no temporary
@@ -447,18 +428,10 @@ def atomic_outputs(targets: Sequence[tuple[str | os.PathLike, Kind]], force: boo
         existing = [os.path.lexists(f) for f in finals]
         guard(targets, inputs, force)           # nothing appeared or changed kind meanwhile
         with sigint_deferred():
-            if force:
-                try:
-                    commit_replacing(list(zip(temps, finals, strict=True)), existing)
-                except FileExistsError as exc:
-                    raise taken_meanwhile(named_final(exc, temps, finals, finals[0])) from exc
-            else:
-                # the guard found no output there: commit by link, so a run that wrote the same
-                # name after that check is refused here instead of overwritten
-                try:
-                    commit_new(list(zip(temps, finals, strict=True)))
-                except FileExistsError as exc:
-                    raise taken_meanwhile(named_final(exc, temps, finals, finals[0])) from exc
+            try:
+                commit(list(zip(temps, finals, strict=True)), existing)
+            except FileExistsError as exc:
+                raise taken_meanwhile(named_final(exc, temps, finals, finals[0])) from exc
         with contextlib.suppress(OSError):
             dfd = os.open(folder_of(finals[0]), os.O_RDONLY)
             try:

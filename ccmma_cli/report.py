@@ -40,7 +40,7 @@ from ccmma_cli.atomic import (
     OLD_TAG,
     TEMP_PREFIX,
     check_folder,
-    commit_new,
+    commit,
     current_folder,
     path_failure,
     sigint_deferred,
@@ -373,7 +373,7 @@ def _install(tmp: Path, out_dir: Path, force: bool, inputs) -> None:
     replacing it would lose what the user gave it (mode, group, owner, set-group-ID bit, ACLs,
     its inode for anyone holding it open); carrying those over is partial without privileges
     (an owner, ACLs, extended attributes) and an empty folder holds nothing to replace. The files
-    go in by link, all or none (atomic.commit_new), the marker first and index.html last, with
+    go in by link, all or none (atomic.commit), the marker first and index.html last, with
     Ctrl-C held back. Otherwise the folder is renamed into place; an earlier report is first moved
     into a holder `.ccmma-tmp-<pid>-old-*/NAME` and deleted only once the new one is in place.
     Ctrl-C is held back across the two renames; after a SIGKILL between them the next run's
@@ -386,11 +386,10 @@ def _install(tmp: Path, out_dir: Path, force: bool, inputs) -> None:
     except OSError as exc:
         raise path_failure(exc, out_dir) from exc
     if keep:
-        names = sorted(p.name for p in tmp.iterdir())
-        names.sort(key=lambda n: (n != MARKER, n == "index.html"))
+        names = sorted((p.name for p in tmp.iterdir()), key=lambda n: (n != MARKER, n == "index.html", n))
         with sigint_deferred():
             try:
-                commit_new([(tmp / n, out_dir / n) for n in names])
+                commit([(tmp / n, out_dir / n) for n in names], [False] * len(names))
             except FileExistsError as exc:
                 raise OutputError("a file appeared in the report folder while the report was made; nothing was "
                                   "written there", path=out_dir,

@@ -48,7 +48,7 @@ fault = os.environ["CCMMA_TEST_FAULT"]
 _replace, _link, _mkstemp = os.replace, os.link, tempfile.mkstemp
 
 def after_commit(src):
-    # a new output is committed with os.link (atomic.commit_new), a replaced one with os.replace
+    # a new output is committed with os.link (atomic.commit), a replaced one with os.replace
     if os.path.basename(os.fspath(src)).startswith(".ccmma-tmp-"):
         if fault == "kill-after-first-rename":
             os.kill(os.getpid(), signal.SIGKILL)
