@@ -20,7 +20,7 @@ from ccmma_cli.artefact import fit_sphere
 from ccmma_cli.errors import ConfigError, SessionError
 from ccmma_cli.groups import unique_ints
 from ccmma_cli.result import CalibrationModel
-from ccmma_cli.session import Session, content_sha256
+from ccmma_cli.session import Session
 from ccmma_cli.spec import Spec, decide, overall
 from ccmma_cli.thermal import Scales, log_policy
 from ccmma_cli.verify import check_arm
@@ -62,7 +62,7 @@ def require_held_out(cal: CalibrationModel, sessions: list[Session]) -> None:
     from pathlib import Path
     fitted = fitted_sessions(cal)
     for s in sessions:
-        key = s.sha256 if s.sha256 and s.sha256 in fitted else "content:" + content_sha256(s)
+        key = s.sha256 if s.sha256 and s.sha256 in fitted else "content:" + s.content_sha256
         if key in fitted:
             was, role = fitted[key]
             # a copy under another name is the same data: say where the calibration read it

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ccmma_cli.atomic import current_folder
 from ccmma_cli.errors import ConfigError
 
 FIELDS = ("l", "d", "alpha", "beta", "theta")
@@ -277,12 +278,7 @@ def config_dirs() -> list[Path]:
     env = os.environ.get("CCMMA_CONFIG_DIR")
     if env:
         dirs.append(Path(env))
-    try:
-        here = Path.cwd()
-    except FileNotFoundError as exc:     # the shell's folder was deleted (or moved) under it
-        raise ConfigError("the current folder no longer exists (it was deleted or moved after the shell "
-                          "entered it)", path=".", fix="cd to an existing folder and run again") from exc
-    dirs.append(here / "configs")
+    dirs.append(current_folder() / "configs")   # one paragraph if the shell's folder was deleted
     dirs.append(Path(__file__).resolve().parent.parent / "configs")
     seen, out = set(), []
     for d in dirs:

@@ -181,7 +181,7 @@ def scale_note(arm: ArmModel, x: np.ndarray, free: np.ndarray, pitch_mm: float, 
     true +0.16, and a held-out length error of 0.79 mm), and so can a real arm; only the board's
     certificate can tell them apart, so this is a note, not a failure."""
     found = length_scale(arm, x, free)
-    if found is None or len(free) == 0:
+    if found is None:
         return None
     scale, same_sign = found
     if not (same_sign and abs(scale) > SCALE_NOTE):
@@ -205,9 +205,8 @@ def likely_causes(checks, arm: ArmModel, x: np.ndarray, free: np.ndarray, lower:
     # the data are fitted well: the relative checks pass and the holes scatter like an arm's, not
     # by hundreds of mm (swapped columns passed hole_scatter, which compares holes with each other,
     # with 270 mm of scatter, and were blamed on temperature)
-    fits = (not failed & {"position_improved", "hole_scatter", "length_fit"}
-            and (noise_mm is None or not noise_mm > FIT_NOISE_MM))
     at_noise = noise_mm is None or not noise_mm > FIT_NOISE_MM
+    fits = at_noise and not failed & {"position_improved", "hole_scatter", "length_fit"}
     rev = arm.revolute
     if rev.any() and readings.size:
         spans = np.rad2deg(readings[:, rev].max(axis=0) - readings[:, rev].min(axis=0))

@@ -227,8 +227,6 @@ def probe_document(fit: ProbeFit, previous_tool_mm, calibration_path: str, calib
                 "hole": row["hole"], "samples": row["samples"]}
 
     from pathlib import Path
-
-    from ccmma_cli.session import content_sha256
     return {
         "tool_mm": [float(v) for v in fit.tool_mm],
         "previous_tool_mm": [float(v) for v in previous_tool_mm],
@@ -247,7 +245,7 @@ def probe_document(fit: ProbeFit, previous_tool_mm, calibration_path: str, calib
         "revolute_span_deg": fit.revolute_span_deg,
         "calibration": {"path": str(Path(calibration_path).resolve()), "sha256": calibration_sha256},
         "sessions": [{"path": str(Path(s.source).resolve()), "sha256": s.sha256,
-                      "content_sha256": content_sha256(s), "samples": s.n_samples} for s in sessions],
+                      "content_sha256": s.content_sha256, "samples": s.n_samples} for s in sessions],
     }
 
 

@@ -28,7 +28,7 @@ from ccmma_cli.arm import FIELDS, ArmModel, arm_from_dict, errors_from_dict, err
 from ccmma_cli.atomic import Kind, atomic_outputs, hdf5_file, in_folder
 from ccmma_cli.errors import CalibrationError, ConfigError
 from ccmma_cli.groups import unique_ints
-from ccmma_cli.session import Session, content_sha256, group_keys
+from ccmma_cli.session import Session, group_keys
 
 if TYPE_CHECKING:     # only annotations: readers of a calibration (report) need no kernels
     from ccmma_cli.calibration import Calibration
@@ -107,7 +107,7 @@ def build_document(cal: Calibration, session: Session, session_sha256: str) -> d
     placements = [int(p) for p in unique_ints(session.placement)]
     # of what was measured, not of the file (pooled files carry their own): accept refuses the
     # same data saved or imported again
-    content = "" if session.files else content_sha256(session)
+    content = "" if session.files else session.content_sha256
     doc = {
         "format": CALIBRATION_FORMAT,
         "format_version": CALIBRATION_FORMAT_VERSION,

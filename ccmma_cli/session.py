@@ -7,6 +7,7 @@ calibration path cannot see it. `read_truth` exists for tests, benchmarks and `i
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import math
 import os
@@ -89,6 +90,13 @@ class Session:
     @property
     def n_joints(self) -> int:
         return int(self.readings.shape[1])
+
+    @functools.cached_property
+    def content_sha256(self) -> str:
+        """`content_sha256` of this session, computed once (refusing repeated files, pooling them
+        and writing the calibration each ask; 0.045 s at 10^6 samples). A Session is frozen: a
+        changed one is a new object, with its own."""
+        return content_sha256(self)
 
 
 @dataclass(frozen=True, eq=False)
@@ -513,8 +521,8 @@ def refuse_repeated_files(sessions) -> None:
         return
     seen: dict[str, str] = {}
     for s in sessions:
-        for key in (s.sha256, "content:" + content_sha256(s)):
-            if key and key != "content:" and key in seen:
+        for key in (k for k in (s.sha256, "content:" + s.content_sha256) if k):
+            if key in seen:
                 what = "the same contents (SHA-256)" if not key.startswith("content:") else \
                     "the same readings, holes and placements (saved or imported again)"
                 raise SessionError(f"this file has {what} as {seen[key]}, given before it: its samples would be "
@@ -548,7 +556,7 @@ def pool_sessions(sessions: list[Session]) -> Session:
             boards[int(p) + offset] = s.board_positions_mm
             factors[int(p) + offset] = board_scale(s.board_cte_per_K, s.board_temperature_C, int(p))
         files.append({"path": str(Path(s.source).resolve()), "sha256": s.sha256,
-                      "content_sha256": content_sha256(s), "samples": s.n_samples,
+                      "content_sha256": s.content_sha256, "samples": s.n_samples,
                       "placements": [int(p) + offset for p in local],
                       "temperatures": s.has_temperatures})
         readings.append(s.readings)
@@ -1085,15 +1093,26 @@ def check_joint_units(session: Session, arm) -> None:
     its range test skipped), and the fit returns a wrong table that passes every plausibility
     check: a z column declared deg gave alpha2 = 5e-5 against a true 3.05e-3, with all six checks
     passed. For a session whose column count matches the arm."""
+    conflicts = unit_conflicts(session, arm)
+    if conflicts:
+        j, unit, kind = conflicts[0]
+        want = "'rad' or 'deg'" if arm.joint_types[j] == "revolute" else "'mm'"
+        raise SessionError(f"column {j + 1} is declared {unit!r}, a {kind} unit, but joint {j + 1} "
+                           f"({arm.joint_names[j]}) of the arm '{arm.name}' is {arm.joint_types[j]}",
+                           path=session.source, field=f"/readings attr units[{j}]",
+                           fix=f"declare the unit the column was logged in ({want} for this joint); if the "
+                               "columns are not in the order of the arm's joints, write them in that order")
+
+
+def unit_conflicts(session: Session, arm) -> list[tuple[int, str, str]]:
+    """(column, its unit, the joint type that unit means) of every column whose unit contradicts
+    the arm's joint type: what check_joint_units refuses and `inspect` warns of."""
+    out = []
     for j, unit in enumerate(session.units[:arm.n_joints]):
         kind = "revolute" if unit in ANGLE_UNITS else "prismatic"
         if arm.joint_types[j] != kind:
-            want = "'rad' or 'deg'" if arm.joint_types[j] == "revolute" else "'mm'"
-            raise SessionError(f"column {j + 1} is declared {unit!r}, a {kind} unit, but joint {j + 1} "
-                               f"({arm.joint_names[j]}) of the arm '{arm.name}' is {arm.joint_types[j]}",
-                               path=session.source, field=f"/readings attr units[{j}]",
-                               fix=f"declare the unit the column was logged in ({want} for this joint); if the "
-                                   "columns are not in the order of the arm's joints, write them in that order")
+            out.append((j, unit, kind))
+    return out
 
 
 def range_warnings(session: Session, arm) -> list[str]:
@@ -1169,11 +1188,8 @@ def describe_session(session: Session, arm=None) -> dict:
         if arm.n_joints != n_joints:
             warnings.append(f"the session has {n_joints} reading columns, the arm {arm.n_joints} joints")
         else:
-            for j in range(n_joints):
-                kind = "revolute" if session.units[j] in ANGLE_UNITS else "prismatic"
-                if arm.joint_types[j] != kind:
-                    warnings.append(f"column {j + 1} is {kind} ({session.units[j]}), "
-                                    f"the arm's joint {j + 1} is {arm.joint_types[j]}")
+            for j, unit, kind in unit_conflicts(session, arm):
+                warnings.append(f"column {j + 1} is {kind} ({unit}), the arm's joint {j + 1} is {arm.joint_types[j]}")
             warnings += range_warnings(session, arm)
         out["arm_warnings"] = warnings
     return out
