@@ -34,6 +34,7 @@ from ccmma_cli.session import (
     Session,
     check_samples_per_hole,
     check_temperatures,
+    existing_file,
 )
 
 INDEX_COLUMNS = ("hole", "placement", "sphere")   # sphere: sphere logs only (read_sphere_csv_log)
@@ -99,17 +100,7 @@ def _expected_columns(arm: ArmModel, require_hole: bool) -> str:
 
 def _read_rows(path: str, delimiter: str) -> list[tuple[int, list[str]]]:
     """(line number, cells) of every non-blank line; the first is the header."""
-    p = Path(path)
-    try:
-        exists, is_file = p.exists(), p.is_file()
-    except OSError as exc:          # a name too long, a loop of links, ...
-        raise SessionError(f"cannot read it ({exc.strerror or exc})", path=path,
-                           fix="Check the path and permissions") from exc
-    if not exists:
-        raise SessionError("the CSV log does not exist", path=path, fix="Check the path")
-    if not is_file:
-        raise SessionError("expected a CSV file, found a directory or a special file", path=path,
-                           fix="Give the path of the CSV log itself")
+    p = existing_file(path, "CSV log", "a CSV file", missing_fix="Check the path", itself="the CSV log itself")
     try:
         text = p.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -204,24 +204,27 @@ _FIX_CORRUPT = ("Check that the copy is complete (compare its size or SHA-256 wi
                 "or export the session again")
 
 
-def _existing_file(path: str) -> Path:
+def existing_file(path: str, what: str = "session file", expected: str = "a session file",
+                  missing_fix: str = "Check the path; a session is an .h5 file written by ccmma",
+                  itself: str = "the .h5 session file itself") -> Path:
+    """`path` as a Path, refused (SessionError, naming `what`) when it does not exist, is not a
+    plain file, or cannot even be looked at (a name too long for the file system, a loop of links)."""
     p = Path(path)
     try:
         exists, is_file = p.exists(), p.is_file()
-    except OSError as exc:   # a name too long for the file system, a loop of links, ...
+    except OSError as exc:
         raise SessionError(f"cannot read it ({exc.strerror or exc})", path=path,
                            fix="Check the path and permissions") from exc
     if not exists:
-        raise SessionError("the session file does not exist", path=path,
-                           fix="Check the path; a session is an .h5 file written by ccmma")
+        raise SessionError(f"the {what} does not exist", path=path, fix=missing_fix)
     if not is_file:
-        raise SessionError("expected a session file, found a directory or a special file", path=path,
-                           fix="Give the path of the .h5 session file itself")
+        raise SessionError(f"expected {expected}, found a directory or a special file", path=path,
+                           fix=f"Give the path of {itself}")
     return p
 
 
 def _open_h5(path: str) -> h5py.File:
-    p = _existing_file(path)
+    p = existing_file(path)
     try:
         return h5py.File(p, "r")
     except OSError as exc:
@@ -592,7 +595,7 @@ def read_session(path: str | os.PathLike) -> Session:
     file (a file renamed over the path meanwhile is not seen) and hashed again; a file that
     changed while it was read is refused. `Session.sha256` is that hash."""
     source = str(path)
-    p = _existing_file(source)
+    p = existing_file(source)
     try:
         fh = open(p, "rb")  # noqa: SIM115 - closed below, after the second hash
     except OSError as exc:

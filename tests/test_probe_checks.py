@@ -10,13 +10,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import test_probe
 import yaml
 from cliutil import assert_refused, run
 
 from ccmma_cli import probe, render
 from ccmma_cli.arm import load_arm
 from ccmma_cli.result import read_calibration, write_probe_calibration
-from ccmma_cli.session import read_session, read_truth, write_session
+from ccmma_cli.session import read_session, write_session
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "sample_sessions" / "paper-table2.h5"
@@ -137,22 +138,17 @@ def test_probe_command_exits_1_on_an_implausible_probe(paper, tmp_path):
     assert r.exit_code == 1 and "IMPLAUSIBLE" in r.output
 
 
-def test_a_long_stylus_on_the_six_axis_arm_passes(tmp_path):
+# the 6-axis arm of test_probe: calibrated with its own probe, then given a 182.5 mm stylus
+six_axis = test_probe.six_axis
+
+
+def test_a_long_stylus_on_the_six_axis_arm_passes(six_axis):
     """The 6-axis arm calibrated with its own (120, 0, 15) mm probe and given a 182.5 mm stylus,
-    probed in two holes: its longer lever on the encoders must not fail probe_scatter."""
-    r = run("simulate", "--arm", "aacmm-6axis", "--errors", "random", "--seed", 21, "--poses-per-hole", 15,
-            "--placement", "700,-450,0,90", "--placement", "600,-400,-300,60,25", "-o", tmp_path / "cal.h5", "-q")
-    assert r.exit_code == 0, r.output
-    truth = read_truth(tmp_path / "cal.h5").errors
-    (tmp_path / "truth.yaml").write_text(yaml.safe_dump(
-        {"errors": [dict(zip(("l", "d", "alpha", "beta", "theta"), map(float, row), strict=True)) for row in truth]}))
-    assert run("calibrate", tmp_path / "cal.h5", "-o", tmp_path / "C", "-q").exit_code == 0
-    r = run("simulate", "--arm", "aacmm-6axis", "--errors", tmp_path / "truth.yaml", "--seed", 23, "--tool-mm",
-            "0.4,-0.3,182.5", "--holes", 2, "--poses-per-hole", 50, "--placement", "650,-350,-100,70", "-o",
-            tmp_path / "p.h5", "-q")
-    assert r.exit_code == 0, r.output
-    assert run("probe", tmp_path / "C.yaml", tmp_path / "p.h5", "-o", tmp_path / "CP", "-q").exit_code == 0
-    doc = load(tmp_path / "CP.yaml")
+    probed in two holes (test_probe's p2.h5): its longer lever on the encoders must not fail
+    probe_scatter."""
+    d = six_axis[0]
+    assert run("probe", d / "C.yaml", d / "p2.h5", "-o", d / "CP2", "-q").exit_code == 0
+    doc = load(d / "CP2.yaml")
     checks = probe_checks(doc)
     print("\n6-axis stylus:", {k: round(c["value"], 4) for k, c in checks.items()})
     assert list(checks) == list(NAMES)
