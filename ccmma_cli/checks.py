@@ -192,6 +192,15 @@ def scale_note(arm: ArmModel, x: np.ndarray, free: np.ndarray, pitch_mm: float, 
                                 "pitch against its certificate before trusting the lengths"))
 
 
+def revolute_span_deg(arm: ArmModel, readings: np.ndarray) -> float | None:
+    """The largest span (max - min, deg) of a revolute joint's readings; None without revolute
+    joints or readings. Radians imported as degrees shrink every span by 57.3."""
+    rev = np.asarray(arm.revolute)
+    if not rev.any() or not readings.size:
+        return None
+    return float(np.rad2deg(np.max(readings[:, rev].max(axis=0) - readings[:, rev].min(axis=0))))
+
+
 def likely_causes(checks, arm: ArmModel, x: np.ndarray, free: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                   readings: np.ndarray, pitch_mm: float, temperatures: str = "none",
                   noise_mm: float | None = None) -> list[str]:
@@ -207,13 +216,11 @@ def likely_causes(checks, arm: ArmModel, x: np.ndarray, free: np.ndarray, lower:
     # with 270 mm of scatter, and were blamed on temperature)
     at_noise = noise_mm is None or not noise_mm > FIT_NOISE_MM
     fits = at_noise and not failed & {"position_improved", "hole_scatter", "length_fit"}
-    rev = arm.revolute
-    if rev.any() and readings.size:
-        spans = np.rad2deg(readings[:, rev].max(axis=0) - readings[:, rev].min(axis=0))
-        if float(spans.max()) < NARROW_SPAN_DEG:
-            causes.append(f"angle unit: the revolute readings span at most {spans.max():.2f} deg, far less than a "
-                          "calibration moves the arm; were radians imported as degrees? Import the log again with the "
-                          "right --angle-unit")
+    span = revolute_span_deg(arm, readings)
+    if span is not None and span < NARROW_SPAN_DEG:
+        causes.append(f"angle unit: the revolute readings span at most {span:.2f} deg, far less than a "
+                      "calibration moves the arm; were radians imported as degrees? Import the log again with the "
+                      "right --angle-unit")
     found = length_scale(arm, x, free)      # the long links carry a scale
     if found is not None:
         scale, same_sign = found

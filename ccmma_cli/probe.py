@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ccmma_cli.arm import ArmModel
-from ccmma_cli.checks import NARROW_SPAN_DEG, SCATTER_P, Check, chi2_upper
+from ccmma_cli.checks import NARROW_SPAN_DEG, SCATTER_P, Check, chi2_upper, revolute_span_deg
 from ccmma_cli.design import Design, make_design
 from ccmma_cli.errors import CalibrationError
 from ccmma_cli.kinematics import positions_population
@@ -197,9 +197,7 @@ def qualify(arm: ArmModel, errors: np.ndarray, readings: np.ndarray, hole: np.nd
                for k in range(3) if k not in free}
     s_before, nu = _scatter_mm(p0, c0, design)
     s_after, _ = _scatter_mm(p, c, design)
-    rev = np.asarray(arm.revolute)
-    span = (float(np.rad2deg(np.max(readings[:, rev].max(axis=0) - readings[:, rev].min(axis=0))))
-            if rev.any() and readings.size else None)
+    span = revolute_span_deg(arm, readings)
     return ProbeFit(tool_mm=t, uncertainty_mm={COMPONENTS[k]: float(s) for k, s in zip(free, sigma, strict=True)},
                     identified=tuple(COMPONENTS[k] for k in free), fixed=fixed, reasons=reasons, strength=strength,
                     ldia_before_mm=ldia_table(p0, c0, design), ldia_after_mm=ldia_table(p, c, design),
@@ -311,12 +309,11 @@ def likely_causes(checks, probe_doc: dict, fixed_reasons: dict | None = None) ->
                       f"{np.round(new_tool, 3).tolist()} mm does, and those errors are not known: calibrate the arm "
                       "again with this probe on it")
     span = probe_doc.get("revolute_span_deg")
-    narrow = span is not None and span < NARROW_SPAN_DEG
-    if narrow:
+    if span is not None and span < NARROW_SPAN_DEG:
         causes.append(f"angle unit: the probe session's revolute readings span at most {span:.2f} deg, far less than "
                       "probing a hole from many articulations turns the joints; were radians imported as degrees? "
                       "Import the log again with the right --angle-unit")
-    if not narrow:       # beside the calibration's blind errors, if any: both can be true
+    else:                # beside the calibration's blind errors, if any: both can be true
         sc = probe_doc["scatter"]
         causes.append(f"the probe session does not fit this calibration's arm: its holes scatter "
                       f"{sc['after_mm']:.4g} mm per coordinate with the best tip offset. Is it a session of another "
