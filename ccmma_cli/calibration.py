@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -149,6 +150,14 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
                                fix="pass the session's own arm, or --force-arm if the names differ but the arm is "
                                    "the same")
     check_joint_units(session, arm)
+    # the content hash that the result file records (result.build_document), on a second core
+    # while this thread starts numba, which holds the GIL; hashlib lets go of it over the arrays
+    # (0.045 s at 10^6 samples). A pooled session records its files' hashes instead.
+    hashing = None
+    if not session.files:
+        pool = ThreadPoolExecutor(1)
+        hashing = pool.submit(lambda: session.content_sha256)
+        pool.shutdown(wait=False)
     do_polish = config.polish.enabled if do_polish is None else do_polish
     reject = config.rejection.enabled if reject is None else reject
     warnings = session_warnings(arm, session, thermal)
@@ -291,6 +300,8 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
                       "error_mm": float(e)}
                      for i, e in zip(*_excluded_errors(arm, session, x, objective.design, after, excluded_idx, scales),
                                      strict=True))
+    if hashing is not None:
+        hashing.result()
     return Calibration(arm=arm, errors=x.reshape(arm.n_joints, 5), identifiability=final,
                        identifiability_start=start, uncertainty=uncertainty, dof=int(dof), before=before,
                        after=after, objective_start=float(before.objective),

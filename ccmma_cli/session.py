@@ -9,8 +9,10 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import io
 import math
 import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -591,27 +593,44 @@ def read_session(path: str | os.PathLike) -> Session:
     anything the format does not allow. Nothing under `/truth` is ever opened: only the
     presence of the `/truth` link is recorded in `has_truth`.
 
-    Provenance is of the bytes read: the file is opened once, hashed, read through that same open
-    file (a file renamed over the path meanwhile is not seen) and hashed again; a file that
-    changed while it was read is refused. `Session.sha256` is that hash."""
+    Provenance is of the bytes read: the file is read once into memory, and those bytes are both
+    hashed and parsed, so `Session.sha256` is the hash of exactly what was fitted (a file renamed
+    over the path or rewritten after the read is not seen). A file whose size or modification
+    time changed during the read (a writer still at work) is refused."""
     source = str(path)
     p = existing_file(source)
+    data = _read_bytes(p, source)
+    if len(data) < HASH_THREAD_BYTES:
+        return dataclasses.replace(_read_file_object(io.BytesIO(data), source),
+                                   sha256=hashlib.sha256(data).hexdigest())
+    # hashlib lets go of the GIL over a large buffer: the hash (~0.045 s per 48 MB) runs on a
+    # second core while this thread parses and validates the same bytes
+    with ThreadPoolExecutor(1) as pool:
+        digest = pool.submit(lambda: hashlib.sha256(data).hexdigest())
+        session = _read_file_object(io.BytesIO(data), source)
+        return dataclasses.replace(session, sha256=digest.result())
+
+
+HASH_THREAD_BYTES = 1 << 22     # below 4 MB the hash takes < 4 ms: no thread
+
+
+def _read_bytes(p: Path, source: str) -> bytes:
+    """The file's bytes, read in one pass; refused when the file changed during the read."""
     try:
-        fh = open(p, "rb")  # noqa: SIM115 - closed below, after the second hash
+        with open(p, "rb") as fh:
+            before = os.fstat(fh.fileno())
+            data = fh.read()
+            after = os.fstat(fh.fileno())
     except OSError as exc:
         raise SessionError(f"cannot read it ({exc.strerror or exc})", path=source,
                            fix="Check the path and permissions") from exc
-    with fh:
-        before = _sha256_of(fh, source)
-        session = _read_file_object(fh, source)
-        if _sha256_of(fh, source) != before:
-            raise SessionError("the file changed while it was being read", path=source,
-                               fix="Wait until whatever writes it has finished, then run again")
-    return dataclasses.replace(session, sha256=before)
+    if (before.st_size, before.st_mtime_ns) != (after.st_size, after.st_mtime_ns) or len(data) != after.st_size:
+        raise SessionError("the file changed while it was being read", path=source,
+                           fix="Wait until whatever writes it has finished, then run again")
+    return data
 
 
 def _read_file_object(fh, source: str) -> Session:
-    fh.seek(0)
     try:
         f = h5py.File(fh, "r")
     except OSError as exc:

@@ -535,3 +535,18 @@ def test_session_sha256(tmp_path):
     assert session_sha256(path) == hashlib.sha256(path.read_bytes()).hexdigest()
     with pytest.raises(SessionError, match="gone.h5"):
         session_sha256(tmp_path / "gone.h5")
+
+
+@pytest.mark.parametrize("threshold", [0, 1 << 40])
+def test_read_session_hashes_the_bytes_it_parses(tmp_path, monkeypatch, threshold):
+    """Both ways of hashing (on a second thread for a large file, inline for a small one) record
+    the SHA-256 of the file's bytes, and parse the same session from them."""
+    from ccmma_cli import session as session_mod
+    path = write_session(tmp_path / "s.h5", make_session())
+    monkeypatch.setattr(session_mod, "HASH_THREAD_BYTES", threshold)
+    s = read_session(path)
+    assert s.sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
+    ref = make_session()
+    np.testing.assert_array_equal(s.readings, ref.readings)
+    np.testing.assert_array_equal(s.hole, ref.hole)
+    np.testing.assert_array_equal(s.placement, ref.placement)

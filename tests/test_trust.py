@@ -68,13 +68,25 @@ if fault in ("replace-session-after-read", "grow-session-during-read"):
             return s
         session_mod.read_session = read_session
     else:
-        _inner = session_mod._read_file_object
-        def _read_file_object(fh, source):
-            s = _inner(fh, source)
-            with open(source, "ab") as out:
-                out.write(b"appended while it was read")
-            return s
-        session_mod._read_file_object = _read_file_object
+        # a writer still at work: the file grows while its bytes are read
+        class Growing:
+            def __init__(self, fh):
+                self.fh = fh
+            def __enter__(self):
+                return self
+            def __exit__(self, *exc):
+                self.fh.close()
+            def fileno(self):
+                return self.fh.fileno()
+            def read(self, *args):
+                data = self.fh.read(*args)
+                with open(self.fh.name, "ab") as out:
+                    out.write(b"appended while it was read")
+                return data
+        def growing_open(p, mode="r", *a, **k):
+            fh = open(p, mode, *a, **k)
+            return Growing(fh) if mode == "rb" else fh
+        session_mod.open = growing_open
 from ccmma_cli.cli import main
 sys.argv[0] = "ccmma"
 main()
