@@ -615,11 +615,22 @@ HASH_THREAD_BYTES = 1 << 22     # below 4 MB the hash takes < 4 ms: no thread
 
 
 def _read_bytes(p: Path, source: str) -> bytes:
-    """The file's bytes, read in one pass; refused when the file changed during the read."""
+    """The file's bytes, read in one pass; refused when the file changed during the read, and
+    before any reading when it is not HDF5 (a 30 GB file of zeros is refused at once, not read)."""
     try:
         with open(p, "rb") as fh:
             before = os.fstat(fh.fileno())
-            data = fh.read()
+            if not _has_hdf5_signature(fh, before.st_size):
+                raise SessionError("expected an HDF5 file, but it cannot be opened as one (no HDF5 signature); "
+                                   "it is not HDF5, or it is truncated or corrupt", path=source, field="/",
+                                   fix=_FIX_CORRUPT)
+            fh.seek(0)
+            try:
+                data = fh.read()
+            except MemoryError:
+                raise SessionError(f"the file ({before.st_size / 1e9:.1f} GB) does not fit in this machine's "
+                                   "memory", path=source, fix="Split the session into several files (one per "
+                                   "placement) and give them together") from None
             after = os.fstat(fh.fileno())
     except OSError as exc:
         raise SessionError(f"cannot read it ({exc.strerror or exc})", path=source,
@@ -628,6 +639,21 @@ def _read_bytes(p: Path, source: str) -> bytes:
         raise SessionError("the file changed while it was being read", path=source,
                            fix="Wait until whatever writes it has finished, then run again")
     return data
+
+
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def _has_hdf5_signature(fh, size: int) -> bool:
+    """The HDF5 superblock's signature at offset 0, 512, 1024, 2048, ... (after a user block of
+    that size): where libhdf5 itself looks for it."""
+    offset = 0
+    while offset + len(HDF5_SIGNATURE) <= size:
+        fh.seek(offset)
+        if fh.read(len(HDF5_SIGNATURE)) == HDF5_SIGNATURE:
+            return True
+        offset = 512 if offset == 0 else 2 * offset
+    return False
 
 
 def _read_file_object(fh, source: str) -> Session:

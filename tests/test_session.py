@@ -550,3 +550,55 @@ def test_read_session_hashes_the_bytes_it_parses(tmp_path, monkeypatch, threshol
     np.testing.assert_array_equal(s.readings, ref.readings)
     np.testing.assert_array_equal(s.hole, ref.hole)
     np.testing.assert_array_equal(s.placement, ref.placement)
+
+
+def test_read_session_refuses_a_file_that_is_not_hdf5_without_reading_it(tmp_path):
+    """A huge file of zeros (sparse: no disk used) is refused from its missing signature; reading
+    it whole first ended in a MemoryError traceback."""
+    path = tmp_path / "zeros.h5"
+    with open(path, "wb") as fh:
+        fh.truncate(64 << 30)
+    with pytest.raises(SessionError, match="no HDF5 signature"):
+        read_session(path)
+
+
+def test_read_session_finds_the_signature_after_a_user_block(tmp_path):
+    """libhdf5 looks for the superblock at 0, 512, 1024, ...: a file with a user block is HDF5 too."""
+    plain = write_session(tmp_path / "plain.h5", make_session())
+    path = tmp_path / "ub.h5"
+    with h5py.File(plain, "r") as src, h5py.File(path, "w", userblock_size=1024) as dst:
+        for k, v in src.attrs.items():
+            dst.attrs[k] = v
+        for name in src:
+            src.copy(src[name], dst, name=name)
+    with open(path, "rb") as fh:
+        assert fh.read(8) != b"\x89HDF\r\n\x1a\n"
+    s = read_session(path)
+    np.testing.assert_array_equal(s.readings, read_session(plain).readings)
+
+
+def test_read_session_says_when_a_file_does_not_fit_in_memory(tmp_path, monkeypatch):
+    from ccmma_cli import session as session_mod
+    path = write_session(tmp_path / "s.h5", make_session())
+
+    class NoRoom:
+        def __init__(self, fh):
+            self.fh = fh
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.fh.close()
+
+        def __getattr__(self, name):
+            return getattr(self.fh, name)
+
+        def read(self, *args):
+            if not args:
+                raise MemoryError
+            return self.fh.read(*args)
+
+    monkeypatch.setattr(session_mod, "open", lambda p, mode="r": NoRoom(open(p, mode)), raising=False)
+    with pytest.raises(SessionError, match="does not fit in this machine's memory"):
+        read_session(path)
