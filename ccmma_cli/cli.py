@@ -530,7 +530,9 @@ def import_csv(
     delimiter: Annotated[str | None, typer.Option(help="Cell delimiter (default ',', or ';' with --decimal ,; "
                                                        "'tab' for a tab).")] = None,
     decimal: Annotated[str, typer.Option(help="Decimal mark: . or ,")] = ".",
-    pitch_mm: Annotated[float, typer.Option(min=1e-6, help="Nominal hole pitch of the board, mm.")] = 100.0,
+    # None, not 100: a sphere log refuses it only when it was given
+    pitch_mm: Annotated[float | None, typer.Option(min=1e-6, help="Nominal hole pitch of the board, mm "
+                                                                  "(default 100).")] = None,
     holes: Annotated[int | None, typer.Option(min=2, help="Holes on the board (default: max hole + 1, "
                                                           "at least 2).")] = None,
     artefact: Annotated[str, typer.Option(help="board (a hole column) or sphere (probings of a reference sphere: "
@@ -549,6 +551,19 @@ def import_csv(
         from ccmma_cli.csvlog import read_csv_log, resolve_delimiter
         from ccmma_cli.session import IMPORT_CSV_WRITER, IMPORTED_SESSION_KIND, write_session
         _check_angle_unit(angle_unit)
+        if artefact not in ("board", "sphere"):
+            raise typer.BadParameter("expected board or sphere", param_hint="--artefact")
+        # an option of the other artefact was silently ignored (a sphere log has no board, a board
+        # log no sphere); the options default to None, so only those the user gave are named
+        other = ({"--pitch-mm": pitch_mm, "--holes": holes, "--board-cte": board_cte} if artefact == "sphere" else
+                 {"--sphere-diameter-mm": sphere_diameter_mm, "--sphere-u95-mm": sphere_u95_mm})
+        given = [name for name, value in other.items() if value is not None]
+        if given:
+            verb, it = ("applies", "it") if len(given) == 1 else ("apply", "them")
+            text = (f"{verb} to board logs, not to a sphere log (--artefact sphere); remove {it}"
+                    if artefact == "sphere" else
+                    f"{verb} to sphere logs only; remove {it}, or pass --artefact sphere for a sphere log")
+            raise typer.BadParameter(text, param_hint=" / ".join(given))
         model = _arm(arm)
         output = in_folder(output, Path(log).stem + ".h5")
         inputs = [log, model.source]
@@ -566,10 +581,9 @@ def import_csv(
             _note(f"wrote {output}: {s.n_samples} probings of {len(np.unique(s.sphere_index))} sphere(s) of "
                   f"{s.sphere_diameter_mm:g} mm, arm {model.name}, angles in {angle_unit}")
             return
-        if artefact != "board":
-            raise typer.BadParameter("expected board or sphere", param_hint="--artefact")
         s = read_csv_log(log, model, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
-                         decimal=decimal, pitch_mm=pitch_mm, n_holes=holes, board_cte_per_K=board_cte)
+                         decimal=decimal, pitch_mm=100.0 if pitch_mm is None else pitch_mm, n_holes=holes,
+                         board_cte_per_K=board_cte)
         write_session(output, s, force=force, angle_unit=angle_unit, inputs=inputs, kind=IMPORTED_SESSION_KIND,
                       written_by=IMPORT_CSV_WRITER)
         _note(f"wrote {output}: {s.n_samples} samples, {len(np.unique(s.placement))} placement(s), "

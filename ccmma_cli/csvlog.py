@@ -26,6 +26,7 @@ from ccmma_cli.arm import ArmModel
 from ccmma_cli.errors import SessionError
 from ccmma_cli.session import (
     ANGLE_UNITS,
+    MAX_CTE_PER_K,
     MAX_HOLES,
     MAX_INDEX,
     MAX_PITCH_MM,
@@ -45,6 +46,20 @@ _BAD_DELIMITERS = set('0123456789+-eE"\r\n')
 _INT_RE = re.compile(r"\+?[0-9]+")
 _NUMBER_RE = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?")
 _NONFINITE = {"nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity", "+infinity", "-infinity"}
+_SHOWN_CHARS = 20          # a cell is quoted up to this many characters: a 5000-digit cell is not echoed whole
+_SHOWN_NAME_CHARS = 60     # a column name likewise (a whole TSV header read as one cell can be long)
+# Placement numbers index per-placement arrays densely: /temperature/board_C holds one value for
+# every number 0..max (docs/FORMATS.md §2.2) and pooled sessions number each file's placements
+# after the previous file's max + 1, so a date code 20261218 as a placement made a 162 MB session
+# and 2**31 - 1 a 16 GiB allocation. A placement is one set-up of the board by hand, a campaign
+# has a handful, so 10,000 is far beyond any real log, and its board_C is only 80 kB. The bound
+# holds whether or not the log has a board temperature column, so that adding that optional
+# column never makes a log that imported refused. (The session format stores placements as
+# int32, up to MAX_INDEX, and its reader keeps that bound; this one is the importer's.)
+MAX_PLACEMENT = 9_999
+# a one-cell header holding one of these was read with the wrong delimiter: (delimiter, how to
+# pass it, how to name it)
+_DELIMITER_HINTS = (("\t", "tab", "tabs"), (";", "';'", "';'"), (",", ",", "','"), ("|", "'|'", "'|'"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,6 +108,11 @@ def _check_dialect(path: str, delimiter: str, decimal: str) -> None:
                            field="delimiter", fix="Use , ; tab, space or |")
 
 
+def _shown(text: str, limit: int = _SHOWN_CHARS) -> str:
+    """The text quoted for a message, cut after `limit` characters (marked with '...')."""
+    return f"{text[:limit]!r}..." if len(text) > limit else repr(text)
+
+
 def _expected_columns(arm: ArmModel, require_hole: bool) -> str:
     hole = "hole" if require_hole else "hole (optional)"
     return ", ".join([hole, "placement (optional)", "time (optional)", *arm.joint_names])
@@ -102,7 +122,14 @@ def _read_rows(path: str, delimiter: str) -> list[tuple[int, list[str]]]:
     """(line number, cells) of every non-blank line; the first is the header."""
     p = existing_file(path, "CSV log", "a CSV file", missing_fix="Check the path", itself="the CSV log itself")
     try:
-        text = p.read_text(encoding="utf-8-sig")
+        raw = p.read_bytes()
+        # Excel's "Unicode text" and PowerShell's default are UTF-16: name it, rather than report
+        # "undecodable bytes at offset 0" (its byte-order mark is not UTF-8)
+        if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+            raise SessionError(f"expected UTF-8 text, found UTF-16 (the byte-order mark {raw[:2].hex(' ').upper()} "
+                               "at the start)", path=path,
+                               fix="Save the log as UTF-8 (in Excel: 'CSV UTF-8'; or iconv -f UTF-16 -t UTF-8)")
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise SessionError(f"expected UTF-8 text, found undecodable bytes at offset {exc.start}", path=path,
                            fix="Export the log as UTF-8 (or plain ASCII) CSV") from exc
@@ -161,7 +188,7 @@ def parse_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad
              set(arm.joint_names) | {"hole", *OPTIONAL_COLUMNS} | temperature_columns)
     seen: dict[str, int] = {}
     for k, name in enumerate(header):
-        if name in seen:
+        if name in seen and name:    # unnamed columns (two trailing delimiters) get their own hint below
             raise SessionError(f"line {header_line}: column '{name}' appears twice (columns {seen[name] + 1} and "
                                f"{k + 1})", path=source, fix="Keep one column of each name")
         seen[name] = k
@@ -172,11 +199,26 @@ def parse_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad
         close = ([lower[name.lower()]] if name.lower() in lower else
                  [lower[c] for c in difflib.get_close_matches(name.lower(), sorted(lower), n=1)])
         hint = f" (did you mean '{close[0]}'?)" if close else ""
-        shown = f"'{name}'" if name else "an unnamed column"
         more = f" ({len(unknown) - 1} more unknown column(s))" if len(unknown) > 1 else ""
-        raise SessionError(f"line {header_line}: unknown column {shown} (column {k + 1}){hint}{more}; expected "
-                           f"the columns {expected} for arm '{arm.name}'", path=source,
-                           fix="Rename or remove the column; joint columns are named as in the arm config")
+        fix = "Rename or remove the column; joint columns are named as in the arm config"
+        if not name:
+            # an empty name is almost always a trailing delimiter or the index pandas writes
+            # unless told index=False, not a column the user meant
+            what = f"column {k + 1} has no name"
+            hint = " (a trailing delimiter, or an index column written by pandas)"
+            fix = "Remove it: drop the trailing delimiter, or write the file with pandas' to_csv(index=False)"
+        else:
+            what = f"unknown column {_shown(name, _SHOWN_NAME_CHARS)} (column {k + 1})"
+        if len(header) == 1:
+            # one header cell: the file is split by another delimiter than the one used to read it
+            other = next((d for d in _DELIMITER_HINTS if d[0] in name and d[0] != delimiter), None)
+            if other is not None:
+                c, arg, called = other
+                hint = (f" (the header is one cell holding {called}: the file is delimited by {called}, "
+                        f"not {delimiter!r})")
+                fix = f"Pass --delimiter {arg}" + (" (or --decimal , if the decimal mark is ',')" if c == ";" else "")
+        raise SessionError(f"line {header_line}: {what}{hint}{more}; expected "
+                           f"the columns {expected} for arm '{arm.name}'", path=source, fix=fix)
     required = (["hole"] if require_hole else []) + list(arm.joint_names)
     missing = [name for name in required if name not in seen]
     if missing:
@@ -205,25 +247,27 @@ def parse_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad
             if k in integer:
                 if not _INT_RE.fullmatch(cell):
                     raise SessionError(f"{where}: expected a non-negative integer ({name} indices are 0-based), "
-                                       f"found {cell!r}", path=source,
+                                       f"found {_shown(cell)}", path=source,
                                        fix=f"Write {name} indices as whole numbers 0, 1, 2, ...")
-                if int(cell) > MAX_INDEX:
-                    raise SessionError(f"{where}: expected an index <= {MAX_INDEX}, found {cell[:20]!r}"
-                                       f"{'...' if len(cell) > 20 else ''}", path=source,
-                                       fix=f"Write {name} indices as small whole numbers 0, 1, 2, ...")
-                values[r - 1, k] = int(cell)
+                # the length first: int() of more than 4300 digits raises ValueError (Python's
+                # limit on str -> int), and a number longer than MAX_INDEX's digits exceeds it anyway
+                digits = cell.lstrip("+").lstrip("0") or "0"
+                if len(digits) > len(str(MAX_INDEX)) or int(digits) > MAX_INDEX:
+                    raise SessionError(f"{where}: expected an index <= {MAX_INDEX}, found {_shown(cell)}",
+                                       path=source, fix=f"Write {name} indices as small whole numbers 0, 1, 2, ...")
+                values[r - 1, k] = int(digits)
                 continue
             if cell.lower() in _NONFINITE:
-                raise SessionError(f"{where}: expected a finite number, found {cell!r}", path=source,
+                raise SessionError(f"{where}: expected a finite number, found {_shown(cell)}", path=source,
                                    fix="Drop or re-measure the invalid sample")
             v = _number(cell, decimal)
             if v is None:
                 hint = (" (is the decimal mark ','? pass --decimal ,)" if decimal == "." and "," in cell else
                         " (is the decimal mark '.'? pass --decimal .)" if decimal == "," and "." in cell else "")
-                raise SessionError(f"{where}: expected a number with decimal mark '{decimal}', found {cell!r}{hint}",
-                                   path=source, fix="Fix the cell or drop the sample")
+                raise SessionError(f"{where}: expected a number with decimal mark '{decimal}', found "
+                                   f"{_shown(cell)}{hint}", path=source, fix="Fix the cell or drop the sample")
             if not math.isfinite(v):
-                raise SessionError(f"{where}: expected a finite number, found {cell!r} (overflows float64)",
+                raise SessionError(f"{where}: expected a finite number, found {_shown(cell)} (overflows float64)",
                                    path=source, fix="Drop or re-measure the invalid sample")
             values[r - 1, k] = v
 
@@ -348,6 +392,16 @@ def read_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad"
         raise SessionError(f"expected a hole pitch > 0 and <= {MAX_PITCH_MM:g} mm, found {pitch_mm!r}", path=source,
                            field="pitch_mm",
                            fix="Pass --pitch-mm with the board's nominal pitch (paper: 100)")
+    cte = board_cte_per_K
+    # the session reader's own test of /board attr cte_per_K: without it a coefficient in ppm/K (or
+    # NaN) was written, "wrote ..." exit 0, and every reader of the session then refused it
+    if cte is not None and not (isinstance(cte, int | float) and math.isfinite(cte) and abs(cte) <= MAX_CTE_PER_K):
+        # a value a plausible number of ppm/K (0.1 to 1000) most likely is one
+        ppm = (f" ({cte:g} ppm/K is {cte:g}e-6 1/K)" if isinstance(cte, int | float) and math.isfinite(cte)
+               and 0.1 <= abs(cte) <= 1e3 else "")
+        raise SessionError(f"expected the board's linear expansion coefficient in 1/K, |value| <= "
+                           f"{MAX_CTE_PER_K:g}, found {cte!r}{ppm}", path=source, field="board_cte_per_K",
+                           fix="Pass --board-cte in 1/K, e.g. 11.5e-6 for 11.5 ppm/K (steel)")
     log = parse_csv_log(path, arm, angle_unit=angle_unit, delimiter=delimiter, decimal=decimal,
                         require_hole=require_hole)
     n = log.n_samples
@@ -367,6 +421,13 @@ def read_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad"
     elif n_holes is None:
         n_holes = 2
     placement = log.placement if log.placement is not None else np.zeros(n, dtype=np.int64)
+    if int(placement.max()) > MAX_PLACEMENT:     # see MAX_PLACEMENT: they index arrays densely
+        i = int(np.argmax(placement > MAX_PLACEMENT))
+        raise SessionError(f"{_row_of(log, i)}, column 'placement': expected placement numbers 0 to {MAX_PLACEMENT}, "
+                           f"found {int(placement[i])}; placements are numbered densely (one board temperature "
+                           "is kept for every number up to the largest)", path=source,
+                           fix="Number the placements 0, 1, 2, ... (one per set-up of the board), not by a date "
+                               "or serial code")
     if require_hole:
         check_samples_per_hole(placement, hole, source, "hole")
     if not 2 <= int(n_holes) <= MAX_HOLES:

@@ -165,6 +165,16 @@ def test_hole_is_optional_only_when_asked(tmp_path):
     ("delimiter equals decimal", [HEADER, *GOOD_ROWS], ["--decimal", ",", "--delimiter", ","],
      ["delimiter and the decimal mark are both ','"]),
     ("degrees as radians", [HEADER, *GOOD_ROWS], ["--angle-unit", "rad"], ["column 'q2'", "--angle-unit deg"]),
+    ("trailing delimiter", [HEADER + ",", *[r + "," for r in GOOD_ROWS]], [],
+     ["column 7 has no name", "a trailing delimiter", "pandas", "index=False"]),
+    ("two trailing delimiters", [HEADER + ",,", *[r + ",," for r in GOOD_ROWS]], [],
+     ["column 7 has no name", "a trailing delimiter"]),
+    ("pandas index column", ["," + HEADER, *[f"{k},{r}" for k, r in enumerate(GOOD_ROWS)]], [],
+     ["column 1 has no name", "an index column written by pandas", "index=False"]),
+    ("tab-delimited read with ','", [HEADER.replace(",", "\t"), *[r.replace(",", "\t") for r in GOOD_ROWS]], [],
+     ["one cell holding tabs", "--delimiter tab"]),
+    ("';'-delimited read with ','", [HEADER.replace(",", ";"), *[r.replace(",", ";") for r in GOOD_ROWS]], [],
+     ["one cell holding ';'", "--delimiter ';'", "--decimal ,"]),
 ])
 def test_refusals_name_file_row_line_and_column(tmp_path, name, lines, options, fragments):
     log = write(tmp_path / "bad.csv", *lines) if lines else tmp_path / "bad.csv"
@@ -190,3 +200,112 @@ def test_the_good_rows_do_import_and_missing_files_are_refused(tmp_path):
                    "--angle-unit")
     with pytest.raises(SessionError, match="delimiter"):
         read_csv_log(log, ARM, delimiter=",", decimal=",")
+
+
+@pytest.mark.parametrize("bom", [b"\xff\xfe", b"\xfe\xff"], ids=["LE", "BE"])
+def test_a_utf16_log_is_named_as_utf16(tmp_path, bom):
+    codec = "utf-16-le" if bom == b"\xff\xfe" else "utf-16-be"
+    log = tmp_path / "u16.csv"
+    log.write_bytes(bom + "\n".join([HEADER, *GOOD_ROWS]).encode(codec))
+    assert_refused(run("import-csv", log, "-o", tmp_path / "s.h5", "--arm", "ccmma-4dof", "--angle-unit", "deg"),
+                   "u16.csv", "found UTF-16", f"byte-order mark {bom.hex(' ').upper()}", "Save the log as UTF-8")
+
+
+@pytest.mark.parametrize("cte", ["11.5", "nan", "inf", "-0.002"])
+def test_board_cte_the_reader_refuses_is_refused_at_import(tmp_path, cte):
+    """A CTE in ppm/K (or NaN) was written and then refused by every reader of the session."""
+    log = write(tmp_path / "bt.csv", HEADER + ",board_temperature_C", *[r + ",21.0" for r in GOOD_ROWS])
+    args = ["import-csv", log, "-o", tmp_path / "s.h5", "--arm", "ccmma-4dof", "--angle-unit", "deg"]
+    assert_refused(run(*args, "--board-cte", cte), "bt.csv", "board_cte_per_K", "1/K",
+                   "11.5e-6 for 11.5 ppm/K")
+    assert not (tmp_path / "s.h5").exists()
+    if cte == "11.5":
+        assert_refused(run(*args, "--board-cte", cte), "11.5 ppm/K is 11.5e-6 1/K")
+    # the bound is the reader's: its largest coefficient imports and reads back
+    from ccmma_cli.session import MAX_CTE_PER_K
+    r = run(*args, "--board-cte", -MAX_CTE_PER_K, "-q")
+    assert r.exit_code == 0, r.output
+    assert read_session(tmp_path / "s.h5").board_cte_per_K == -MAX_CTE_PER_K
+
+
+def test_index_cells_of_thousands_of_digits_are_refused_without_a_traceback(tmp_path):
+    rows = GOOD_ROWS[1:]
+    for cell in ("1" * 5000, "+" + "9" * 4400):
+        log = write(tmp_path / "long.csv", HEADER, f"{cell},0,1.5,10.0,20.0,30.0", *rows)
+        r = run("import-csv", log, "-o", tmp_path / "s.h5", "--arm", "ccmma-4dof", "--angle-unit", "deg")
+        assert_refused(r, "long.csv", "row 1 (line 2)", "column 'hole'", "<= 2147483647")
+        assert len(r.output) < 600, r.output               # quoted cut, not whole
+    # what `measure` reads (no hole needed): a placement cell likewise
+    log = write(tmp_path / "m.csv", "placement,z1,q2,q3,q4", "7" * 5000 + ",1.5,0.1,0.2,0.3")
+    with pytest.raises(SessionError, match="column 'placement': expected an index <= 2147483647"):
+        parse_csv_log(log, ARM, require_hole=False)
+    # leading zeros do not count: thousands of them are still hole 1
+    log = write(tmp_path / "zeros.csv", HEADER, *GOOD_ROWS[:3], *["0" * 5000 + r for r in GOOD_ROWS[3:]])
+    np.testing.assert_array_equal(parse_csv_log(log, ARM, angle_unit="deg").hole, [0, 0, 0, 1, 1, 1])
+
+
+@pytest.mark.parametrize("row,fragment", [
+    ("0,0," + "1" * 5000 + "x,10.0,20.0,30.0", "decimal mark '.'"),          # not a number
+    ("0,0," + "1" * 5000 + ",10.0,20.0,30.0", "overflows float64"),          # beyond float64
+    ("1.5" + "0" * 5000 + ",0,1.5,10.0,20.0,30.0", "non-negative integer"),  # a non-integer index
+])
+def test_a_long_cell_is_quoted_cut(tmp_path, row, fragment):
+    log = write(tmp_path / "long.csv", HEADER, row, *GOOD_ROWS[1:])
+    r = run("import-csv", log, "-o", tmp_path / "s.h5", "--arm", "ccmma-4dof", "--angle-unit", "deg")
+    assert_refused(r, "long.csv", "row 1 (line 2)", fragment, "...")
+    assert len(r.output) < 600, r.output
+
+
+def _placement_log(path: Path, placements, board_temperature: bool) -> Path:
+    extra = ",board_temperature_C" if board_temperature else ""
+    rows = [f"{h},{p},1.{k},0.{h}1,0.2,0.3" + (",21.0" if board_temperature else "")
+            for p in placements for h in (0, 1) for k in range(3)]
+    return write(path, "hole,placement,z1,q2,q3,q4" + extra, *rows)
+
+
+@pytest.mark.parametrize("board_temperature", [True, False], ids=["board_temperature_C", "no temperature"])
+def test_placement_numbers_far_beyond_the_count_are_refused(tmp_path, board_temperature):
+    """Placements index /temperature/board_C densely: a date code 20261218 made a 162 MB session."""
+    from ccmma_cli.csvlog import MAX_PLACEMENT
+    cte = ["--board-cte", "11.5e-6"] if board_temperature else []
+    for top in (20261218, 2**31 - 1, MAX_PLACEMENT + 1):
+        log = _placement_log(tmp_path / "dated.csv", (0, top), board_temperature)
+        assert_refused(run("import-csv", log, "-o", tmp_path / "s.h5", "--arm", "ccmma-4dof", *cte),
+                       "dated.csv", "row 7 (line 8)", "column 'placement'", f"0 to {MAX_PLACEMENT}", f"found {top}",
+                       "Number the placements 0, 1, 2, ...")
+        assert not (tmp_path / "s.h5").exists()
+    # the largest allowed number imports, and its board_C is what the session reader expects
+    log = _placement_log(tmp_path / "top.csv", (0, MAX_PLACEMENT), board_temperature)
+    r = run("import-csv", log, "-o", tmp_path / "s.h5", "--arm", "ccmma-4dof", *cte, "-q")
+    assert r.exit_code == 0, r.output
+    s = read_session(tmp_path / "s.h5")
+    assert set(s.placement) == {0, MAX_PLACEMENT}
+    if board_temperature:
+        assert s.board_temperature_C.shape == (MAX_PLACEMENT + 1,)
+
+
+SPHERE_ROWS = [f"{k // 5},0.{k},0.1,0.2,0.3" for k in range(10)]
+
+
+@pytest.mark.parametrize("artefact,options,named", [
+    ("sphere", ["--pitch-mm", "50"], "--pitch-mm"),
+    ("sphere", ["--holes", "3"], "--holes"),
+    ("sphere", ["--board-cte", "11.5e-6"], "--board-cte"),
+    ("sphere", ["--pitch-mm", "100", "--holes", "10"], "--pitch-mm / --holes"),   # even the default value, given
+    ("board", ["--sphere-diameter-mm", "25"], "--sphere-diameter-mm"),
+    ("board", ["--sphere-u95-mm", "0.001"], "--sphere-u95-mm"),
+])
+def test_an_option_of_the_other_artefact_is_refused_not_ignored(tmp_path, artefact, options, named):
+    if artefact == "sphere":
+        log = write(tmp_path / "log.csv", "sphere,z1,q2,q3,q4", *SPHERE_ROWS)
+        args = ["--artefact", "sphere", "--sphere-diameter-mm", "25", "--sphere-u95-mm", "0.001"]
+    else:
+        log, args = write(tmp_path / "log.csv", HEADER, *GOOD_ROWS), ["--angle-unit", "deg"]
+    base = ["import-csv", log, "-o", tmp_path / "s.h5", "--arm", "ccmma-4dof", *args]
+    r = run(*base, *options)
+    assert_refused(r, named, "sphere log")
+    assert not (tmp_path / "s.h5").exists()
+    # without it (the options' defaults) the same log imports
+    r = run(*base, "-q")
+    assert r.exit_code == 0, r.output
+    assert read_session(tmp_path / "s.h5").artefact == artefact
