@@ -1025,3 +1025,32 @@ def _trig_joint_major(readings, order, jtype, out, n0, n1):
             else:
                 out[j, 0, n] = q
                 out[j, 1, n] = 0.0
+
+
+SPLITMIX_GAMMA = np.uint64(0x9E3779B97F4A7C15)
+SPLITMIX_M1 = np.uint64(0xBF58476D1CE4E5B9)
+SPLITMIX_M2 = np.uint64(0x94D049BB133111EB)
+U27, U30, U31 = np.uint64(27), np.uint64(30), np.uint64(31)
+
+
+@njit(cache=True, nogil=True)
+def _splitmix(z):
+    """One step of splitmix64 (Steele, Lea and Flood 2014): a bijective mix of 64 bits."""
+    z = z + SPLITMIX_GAMMA
+    z = (z ^ (z >> U30)) * SPLITMIX_M1
+    z = (z ^ (z >> U27)) * SPLITMIX_M2
+    return z ^ (z >> U31)
+
+
+@njit(cache=True, nogil=True)
+def sample_keys(readings, group, scale, out):
+    """readings (N, J) mm / rad, group (N,) int64 (hole or sphere) -> out (N,) uint64: a hash of
+    the group and of every reading rounded to 1 / scale (rint(r * scale) as int64). Samples that
+    are equal at that resolution have equal keys; different ones collide with probability
+    ~2^-64 per pair. Sequential: ~10 ns per sample."""
+    N, J = readings.shape
+    for n in range(N):
+        h = _splitmix(np.uint64(group[n]))
+        for j in range(J):
+            h = _splitmix(h ^ np.uint64(np.int64(np.rint(readings[n, j] * scale))))
+        out[n] = h

@@ -128,7 +128,7 @@ def remove_stale_temps(folder: Path, is_ours: Callable[[Path], bool] | None = No
 
 def _cwd_gone() -> OutputError:
     return OutputError("the current folder no longer exists (it was deleted or moved after the shell entered it)",
-                       path=".", fix="cd to an existing folder and run again")
+                       path=".", fix="change to an existing folder (cd) and run again")
 
 
 def current_folder() -> Path:

@@ -19,9 +19,15 @@ from ccmma_cli.gsaa import Gsaa, SolverResult
 from ccmma_cli.kinematics import positions
 from ccmma_cli.objective import Objective
 from ccmma_cli.polish import PolishResult, polish
-from ccmma_cli.session import Session, check_joint_units, range_warnings
+from ccmma_cli.session import (
+    Session,
+    check_joint_units,
+    range_warnings,
+    session_reading_warnings,
+    temperature_warnings,
+)
 from ccmma_cli.settings import OptimizerConfig
-from ccmma_cli.thermal import Corrections, Scales, corrections
+from ccmma_cli.thermal import Corrections, Scales, coefficient_note, corrections
 
 CHI3_MEDIAN = 1.5382  # median of the norm of a 3-D standard normal vector
 
@@ -84,9 +90,19 @@ def session_warnings(arm: ArmModel, session: Session, thermal: bool = True) -> l
             out.append(f"placement {int(p)} has only one hole ({int(np.sum(session.placement == p))} samples): "
                        "it adds repeatability but no length information")
     out += range_warnings(session, arm)
+    out += session_reading_warnings(session)
+    if thermal:
+        out += temperature_warnings(session)
     if not thermal and session.has_temperatures:
         out.append("--no-thermal: the session's temperatures are ignored, so the errors are those of the arm at the "
                    "session's temperatures, not referred to 20 °C")
+    elif thermal and arm.thermal and session.arm_temperature_C is not None:
+        # pooled files: one without arm temperatures is at 20 °C, as it would be alone, and says so
+        # as it would alone (pool_sessions fills in 20 °C, which hid it)
+        for f in session.files:
+            if not f.get("arm_temperature", True):
+                out.append(f"{f['path']} records no arm temperature (/temperature/arm_C) but the arm '{arm.name}' "
+                           "has expansion coefficients: its samples are taken at 20 °C")
     elif thermal and arm.thermal and session.arm_temperature_C is None:
         out.append(f"the arm '{arm.name}' has expansion coefficients but the session records no arm temperature "
                    "(/temperature/arm_C): the arm is taken at 20 °C")
@@ -279,6 +295,8 @@ def calibrate(arm: ArmModel, session: Session, config: OptimizerConfig, seed: in
     sigma, dof, cov = identify.uncertainty(objective, x, final.free_index)
     names = arm.parameter_names
     uncertainty = {names[k]: float(s) for k, s in zip(final.free_index, sigma, strict=True)}
+    if scales.applied and (note := coefficient_note(arm, session, x, uncertainty)):
+        notes.append(note)
     if settled is not None and settled[0] is objective and np.array_equal(settled[1], x):
         after = settled[2]      # the same objective at the same x: the statistics are those already computed
     else:

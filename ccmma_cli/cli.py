@@ -85,6 +85,17 @@ def _arm(name_or_path: str):
     return load_arm(name_or_path)
 
 
+def _calibration(path: Path, allow_implausible: bool = False):
+    """The calibration a command applies, with the warnings its calibrate recorded (the rejection's
+    limit reached, temperatures ignored, a log written twice, ...) printed: they weaken every result
+    made with it, not only calibrate's own (docs/METROLOGY.md §6)."""
+    from ccmma_cli.result import read_calibration
+    cal = read_calibration(path, allow_implausible=allow_implausible)
+    for w in cal.document.get("warnings") or []:
+        err.print(f"warning: {escape(str(path))} (from its calibration): {escape(str(w))}")
+    return cal
+
+
 def _triple(text: str, option: str) -> np.ndarray:
     """'X,Y,Z' -> three finite floats, or a BadParameter naming the option."""
     try:
@@ -302,7 +313,8 @@ def inspect(
             t.add_row(*cells)
         out.print(t)
         if thermal:
-            out.print(f"board expansion {render.fmt(info['board_cte_per_K'] or 0.0, 7)} /K; arm temperatures "
+            cte = info["board_cte_per_K"]
+            out.print(f"board expansion {'absent' if cte is None else render.fmt(cte, 7) + ' /K'}; arm temperatures "
                       f"{info['arm_temperature'] or 'absent'}")
         render.joint_ranges(info)
 
@@ -431,8 +443,7 @@ def verify(
     _state["quiet"] = quiet
     with _edge():
         from ccmma_cli import verify as v
-        from ccmma_cli.result import read_calibration
-        cal = read_calibration(calibration, allow_implausible=allow_implausible)
+        cal = _calibration(calibration, allow_implausible)
         limits = (v.load_thresholds(spec) if spec else v.Thresholds()).merged(v.Thresholds(
             max_position_mean, max_position_max, max_length_max, max_spat))
         loaded = []
@@ -621,15 +632,16 @@ def measure(
         from ccmma_cli import measure as m
         from ccmma_cli.atomic import guard, in_folder
         from ccmma_cli.csvlog import resolve_delimiter
-        from ccmma_cli.result import output_paths, read_calibration
+        from ccmma_cli.result import output_paths
         _check_angle_unit(angle_unit)
         output = in_folder(output, Path(log).stem + ".points.csv")
         inputs = [*output_paths(Path(calibration).with_suffix("")), log]
         guard([(output, m.POINTS_KIND)], inputs, force)
-        cal = read_calibration(calibration, allow_implausible=allow_implausible)
+        cal = _calibration(calibration, allow_implausible)
         data = m.load_log(log, cal, angle_unit=angle_unit, delimiter=resolve_delimiter(delimiter, decimal),
                           decimal=decimal)
         temps, warnings = m.log_temperatures(cal, data)
+        warnings += data.warnings
         points = m.measure_points(cal, data.readings, temps)
         env = m.envelope(points) if envelope else None
         from ccmma_cli import uncertainty as unc
@@ -692,12 +704,11 @@ def accept(
     with _edge():
         from ccmma_cli.accept import accept as run
         from ccmma_cli.accept import parse_pairs
-        from ccmma_cli.result import read_calibration
         from ccmma_cli.session import read_session
         from ccmma_cli.spec import load_spec
         chosen = parse_pairs(pairs)
         limits = load_spec(spec)
-        cal = read_calibration(calibration, allow_implausible=allow_implausible)
+        cal = _calibration(calibration, allow_implausible)
         loaded = [read_session(p) for p in sessions]
         doc = run(cal, loaded, limits, chosen)
         if as_json:
@@ -732,14 +743,14 @@ def probe(
     with _edge():
         from ccmma_cli import probe as pq
         from ccmma_cli.atomic import guard
-        from ccmma_cli.result import CALIBRATION_KIND, output_paths, read_calibration, write_probe_calibration
+        from ccmma_cli.result import CALIBRATION_KIND, output_paths, write_probe_calibration
         from ccmma_cli.session import read_session, refuse_repeated_files, require_board, session_sha256
         from ccmma_cli.settings import load_optimizer
         from ccmma_cli.verify import check_arm
         yaml_path, h5_path = output_paths(output, default=Path(calibration).stem + ".probe")
         inputs = [*output_paths(Path(calibration).with_suffix("")), *sessions, sphere]
         guard([(yaml_path, CALIBRATION_KIND), (h5_path, CALIBRATION_KIND)], inputs, force)
-        cal = read_calibration(calibration)
+        cal = _calibration(calibration)
         loaded = [read_session(p) for p in sessions]
         for s in loaded:
             require_board(s, "probe")
@@ -748,7 +759,9 @@ def probe(
         ball = None if sphere is None else read_session(sphere)
         if ball is not None:
             check_arm(cal, ball)
-        fit = pq.qualify_sessions(cal.arm, cal.errors, loaded, load_optimizer(config).tolerance)
+        fit = pq.qualify_sessions(cal.arm, cal.errors, loaded, load_optimizer(config).tolerance, cal.document)
+        for w in fit.warnings:
+            err.print(f"warning: {escape(w)}")
         probe_doc = pq.probe_document(fit, cal.arm.tool_mm, str(calibration), session_sha256(calibration), loaded)
         if ball is not None:
             probe_doc["tip"] = pq.tip_diameter(dataclasses.replace(cal.arm, tool_mm=fit.tool_mm), cal.errors, ball)

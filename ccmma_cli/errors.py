@@ -25,7 +25,8 @@ class CcmmaError(Exception):
         parts.append(self.detail)
         text = _sentence(" ".join(parts))
         if self.fix:
-            text += " " + _sentence(self.fix)
+            # its own sentence: capitalised ("... even with --force. choose another name." before)
+            text += " " + _sentence(self.fix[:1].upper() + self.fix[1:])
         return text
 
 

@@ -30,6 +30,7 @@ class MeasureLog:
     kind: str                           # 'session' or 'csv'
     source: str
     arm_temperature_C: np.ndarray | None = None   # (N,) or (N, J) °C, when the log records it
+    warnings: tuple = ()                # what the readings themselves suggest (session.reading_warnings)
 
     @property
     def n_samples(self) -> int:
@@ -61,7 +62,7 @@ def load_log(path: str | os.PathLike, cal: CalibrationModel, angle_unit: str = "
         if s.time_s is not None:
             extra["time"] = s.time_s
         return MeasureLog(arm_name=s.arm_name, readings=s.readings, extra=extra, kind="session", source=source,
-                          arm_temperature_C=s.arm_temperature_C)
+                          arm_temperature_C=s.arm_temperature_C, warnings=_unit_warnings(s.readings, s.units))
     from ccmma_cli.csvlog import parse_csv_log
     log = parse_csv_log(path, cal.arm, angle_unit=angle_unit, delimiter=delimiter, decimal=decimal,
                         require_hole=False)
@@ -69,7 +70,15 @@ def load_log(path: str | os.PathLike, cal: CalibrationModel, angle_unit: str = "
                                                ("time", log.time_s)) if values is not None}
     from ccmma_cli.csvlog import arm_temperatures
     return MeasureLog(arm_name=cal.arm.name, readings=log.readings, extra=extra, kind="csv", source=source,
-                      arm_temperature_C=arm_temperatures(log, cal.arm))
+                      arm_temperature_C=arm_temperatures(log, cal.arm),
+                      warnings=_unit_warnings(log.readings, log.units))
+
+
+def _unit_warnings(readings: np.ndarray, units) -> tuple:
+    """Degree columns that look like radians (reading_warnings without `group`: a log to measure
+    may repeat a pose, which is no error here)."""
+    from ccmma_cli.session import reading_warnings
+    return tuple(reading_warnings(readings, units, None))
 
 
 def measure_points(cal: CalibrationModel, readings: np.ndarray, arm_temperature_C: np.ndarray | None = None

@@ -57,13 +57,16 @@ PROBE_SCATTER_ALLOWANCE = 2.0
 PROBE_OFFSET_LIMIT = 0.5        # of the arm's reach (ArmModel.reach_mm, with the previous probe)
 
 
-def frames(arm: ArmModel, errors: np.ndarray, readings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def frames(arm: ArmModel, errors: np.ndarray, readings: np.ndarray, scales=None) -> tuple[np.ndarray, np.ndarray]:
     """The last frame of every sample: origins (N, 3) and rotations (N, 3, 3), column k the frame's
-    k-th axis in the base frame, from the kinematics with a zero tool and the three unit tools."""
+    k-th axis in the base frame, from the kinematics with a zero tool and the three unit tools.
+    With `scales` (thermal.Scales of these samples) the links are expanded to each sample's
+    temperature and the rotation's columns carry the tool's factor, so that o + R t is the tip of
+    the probe whose offset at 20 °C is t."""
     cols = []
     for tool in np.vstack([np.zeros(3), np.eye(3)]):
         probe_arm = dataclasses.replace(arm, tool_mm=tool)
-        cols.append(positions_population(probe_arm, readings, np.asarray(errors)[None])[0])
+        cols.append(positions_population(probe_arm, readings, np.asarray(errors)[None], scales)[0])
     origin = cols[0]
     rotation = np.stack([c - origin for c in cols[1:]], axis=2)
     return origin, rotation
@@ -89,6 +92,9 @@ class ProbeFit:
     scatter_after_mm: float
     scatter_dof: int                    # 3N - 3G
     revolute_span_deg: float | None     # largest span of a revolute joint's readings (None: no revolute joint)
+    # the sessions' temperatures were applied (docs/METROLOGY.md, "Temperature: referred to 20 °C")
+    thermal_applied: bool = False
+    warnings: tuple = ()
 
 
 def _residuals(origin, rotation, design: Design, t: np.ndarray):
@@ -155,13 +161,19 @@ def _reason(k: int, rotation: np.ndarray, J: np.ndarray, free: np.ndarray, stren
 
 
 def qualify(arm: ArmModel, errors: np.ndarray, readings: np.ndarray, hole: np.ndarray, placement: np.ndarray,
-            board_positions_mm: np.ndarray, tolerance: float, source: str = "", max_iter: int = 20) -> ProbeFit:
+            board_positions_mm: np.ndarray, tolerance: float, source: str = "", max_iter: int = 20,
+            scales=None) -> ProbeFit:
     """Fit the tool offset of `arm` (its tool_mm is the start and the value kept for what the data
-    cannot see) with the calibrated `errors` (J, 5) to the samples of one or more holes."""
+    cannot see) with the calibrated `errors` (J, 5) to the samples of one or more holes. With
+    `scales` (thermal.Scales of these samples) the arm, the probe and the boards are taken at the
+    temperatures they were read at, and the offset found is the probe's at 20 °C, as calibrate's
+    errors are the arm's."""
     import scipy.linalg
 
-    design = make_design(hole, placement, board_positions_mm)
-    origin, rotation = frames(arm, errors, readings)
+    from ccmma_cli.thermal import Scales
+    scales = Scales.off() if scales is None else scales
+    design = make_design(hole, placement, scales.boards(placement, board_positions_mm))
+    origin, rotation = frames(arm, errors, readings, scales)
     t0 = np.asarray(arm.tool_mm, dtype=np.float64).copy()
     r0, J0, p0, c0 = _residuals(origin, rotation, design, t0)
     _, R, piv = scipy.linalg.qr(J0, mode="economic", pivoting=True)
@@ -202,16 +214,27 @@ def qualify(arm: ArmModel, errors: np.ndarray, readings: np.ndarray, hole: np.nd
                     identified=tuple(COMPONENTS[k] for k in free), fixed=fixed, reasons=reasons, strength=strength,
                     ldia_before_mm=ldia_table(p0, c0, design), ldia_after_mm=ldia_table(p, c, design),
                     objective_before=float(r0 @ r0), objective_after=F, iterations=it, dof=dof,
-                    scatter_before_mm=s_before, scatter_after_mm=s_after, scatter_dof=nu, revolute_span_deg=span)
+                    scatter_before_mm=s_before, scatter_after_mm=s_after, scatter_dof=nu, revolute_span_deg=span,
+                    thermal_applied=scales.applied)
 
 
-def qualify_sessions(arm: ArmModel, errors: np.ndarray, sessions, tolerance: float) -> ProbeFit:
+def qualify_sessions(arm: ArmModel, errors: np.ndarray, sessions, tolerance: float,
+                     calibration_doc: dict | None = None) -> ProbeFit:
     """`qualify` on one or more sessions, pooled as calibrate pools them (session.pool_sessions: each
-    file's placements numbered after the previous files', each with its own board)."""
-    from ccmma_cli.session import pool_sessions
+    file's placements numbered after the previous files', each with its own board). Their
+    temperatures are applied as `verify` applies a session's with this calibration
+    (thermal.log_policy: unless it was fitted with --no-thermal), with its warnings for each file."""
+    from ccmma_cli.session import pool_sessions, temperature_warnings
+    from ccmma_cli.thermal import Scales, log_policy
     s = pool_sessions(sessions)
-    return qualify(arm, errors, s.readings, s.hole, s.placement, s.design_board, tolerance,
-                   source=", ".join(one.source for one in sessions))
+    apply, warnings = True, []
+    for one in sessions:
+        apply, said = log_policy(calibration_doc or {}, arm, one.arm_temperature_C is not None,
+                                 one.board_temperature_C is not None, source=one.source)
+        warnings += said + ([f"{one.source}: {w}" for w in temperature_warnings(one)] if apply else [])
+    fit = qualify(arm, errors, s.readings, s.hole, s.placement, s.design_board, tolerance,
+                  source=", ".join(one.source for one in sessions), scales=Scales.of(arm, s) if apply else None)
+    return dataclasses.replace(fit, warnings=tuple(warnings))
 
 
 def probe_document(fit: ProbeFit, previous_tool_mm, calibration_path: str, calibration_sha256: str, sessions) -> dict:
@@ -241,6 +264,8 @@ def probe_document(fit: ProbeFit, previous_tool_mm, calibration_path: str, calib
         "scatter": {"before_mm": fit.scatter_before_mm, "after_mm": fit.scatter_after_mm,
                     "degrees_of_freedom": fit.scatter_dof},
         "revolute_span_deg": fit.revolute_span_deg,
+        "thermal_applied": fit.thermal_applied,
+        "warnings": list(fit.warnings),
         "calibration": {"path": str(Path(calibration_path).resolve()), "sha256": calibration_sha256},
         "sessions": [{"path": str(Path(s.source).resolve()), "sha256": s.sha256,
                       "content_sha256": s.content_sha256, "samples": s.n_samples} for s in sessions],

@@ -276,3 +276,19 @@ def position_errors(pos, hole, placement):
     labels, uniq = group_labels(hole, placement)
     cents = np.array([pos[labels == g].mean(axis=0) for g in range(len(uniq))])
     return cents, np.linalg.norm(pos - cents[labels], axis=1)
+
+
+def _splitmix(z):
+    z = z + np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+def sample_keys(readings, group, scale):
+    """The twin of `_kernels.sample_keys`, column by column over uint64 arrays (which wrap)."""
+    q = np.rint(np.asarray(readings, dtype=np.float64) * scale).astype(np.int64).astype(np.uint64)
+    h = _splitmix(np.asarray(group, dtype=np.int64).astype(np.uint64))
+    for j in range(q.shape[1]):
+        h = _splitmix(h ^ q[:, j])
+    return h

@@ -35,7 +35,7 @@ def joint_ranges(info: dict) -> None:
             lo, hi = f"{r['min']:.3f} mm", f"{r['max']:.3f} mm"
         t.add_row(str(r["column"]), r["name"], r["stored_unit"], lo, hi)
     out.print(t)
-    for w in info.get("arm_warnings", []):
+    for w in info.get("warnings", []) + info.get("arm_warnings", []):
         err.print(f"warning: {w}")
 
 

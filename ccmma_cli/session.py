@@ -62,7 +62,7 @@ class Session:
     meta: dict = field(default_factory=dict)  # operator, instrument_serial, notes (str)
     has_truth: bool = False
     source: str = ""
-    sha256: str = ""                # of the bytes read (hashed before and after the read: see read_session)
+    sha256: str = ""                # of the bytes read and parsed (read once: see read_session)
     board_cte_per_K: float | None = None           # /board attr cte_per_K
     board_temperature_C: np.ndarray | None = None  # (P,) per placement index, /temperature/board_C
     arm_temperature_C: np.ndarray | None = None    # (N,) or (N, J), /temperature/arm_C
@@ -534,6 +534,19 @@ def refuse_repeated_files(sessions) -> None:
                                    "counted twice", path=s.source, field="/",
                                    fix="give each session once; a copy of a session is not a new session")
             seen.setdefault(key, s.source)
+    # the same probings in another row order, or converted (degrees) and saved again, have other
+    # bytes and another content hash but the same samples; some shared samples are chance at most
+    # (a pose held while two logs ran), half of a file's are the same measurement given twice
+    keys = [np.unique(sample_keys(s.readings, s.sphere_index if s.artefact == "sphere" else s.hole))
+            for s in sessions]
+    for i, s in enumerate(sessions):
+        for earlier, k in zip(sessions[:i], keys[:i], strict=True):
+            shared = int(np.count_nonzero(np.isin(keys[i], k, assume_unique=True)))
+            if shared >= REPEATED_FILE_SHARE * min(keys[i].size, k.size):
+                raise SessionError(f"{shared} of this file's {s.n_samples} samples repeat samples of {earlier.source}, "
+                                   "given before it (the same holes and readings, in another order or converted and "
+                                   "saved again): they would be counted twice", path=s.source, field="/readings",
+                                   fix="give each session once; a copy of a session is not a new session")
 
 
 def pool_sessions(sessions: list[Session]) -> Session:
@@ -563,7 +576,7 @@ def pool_sessions(sessions: list[Session]) -> Session:
         files.append({"path": str(Path(s.source).resolve()), "sha256": s.sha256,
                       "content_sha256": s.content_sha256, "samples": s.n_samples,
                       "placements": [int(p) + offset for p in local],
-                      "temperatures": s.has_temperatures})
+                      "temperatures": s.has_temperatures, "arm_temperature": s.arm_temperature_C is not None})
         readings.append(s.readings)
         hole.append(s.hole)
         placement.append(s.placement + offset)
@@ -625,7 +638,12 @@ def _read_bytes(p: Path, source: str) -> bytes:
                                    "it is not HDF5, or it is truncated or corrupt", path=source, field="/",
                                    fix=_FIX_CORRUPT)
             fh.seek(0)
+            available = _available_memory_bytes()
             try:
+                # a size beyond the memory free now would be allocated and then filled page by page
+                # until the kernel's out-of-memory killer ends the process: refused before
+                if available is not None and before.st_size > available:
+                    raise MemoryError
                 data = fh.read()
             except MemoryError:
                 raise SessionError(f"the file ({before.st_size / 1e9:.1f} GB) does not fit in this machine's "
@@ -639,6 +657,17 @@ def _read_bytes(p: Path, source: str) -> bytes:
         raise SessionError("the file changed while it was being read", path=source,
                            fix="Wait until whatever writes it has finished, then run again")
     return data
+
+
+def _available_memory_bytes() -> int | None:
+    """MemAvailable of /proc/meminfo (Linux), None where there is none: a MemoryError then says it."""
+    try:
+        for line in Path("/proc/meminfo").read_bytes().splitlines():
+            if line.startswith(b"MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
 
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
@@ -816,6 +845,10 @@ def _read_open_session(f: h5py.File, path: str) -> Session:
 
 
 TEMPERATURE_RANGE_C = (0.0, 50.0)      # a shop floor, not a furnace: outside it is a unit or sensor error
+# inside that range, beyond 20 +- 10 °C is a cold or hot shop, or the same errors: 32-50 °F read as
+# °C, or a dead sensor reading 0; warned about, since the correction then is large (a 4-axis arm's
+# l2 off by 0.2 mm at 41 °F taken as 41 °C)
+TEMPERATURE_WARN_K = 10.0
 MAX_CTE_PER_K = 1e-3
 
 
@@ -1163,6 +1196,78 @@ def unit_conflicts(session: Session, arm) -> list[tuple[int, str, str]]:
     return out
 
 
+REPEAT_RESOLUTION = 1e6     # 1 / (mm or rad): samples compared after rounding to 1e-6 (sample_keys)
+REPEATED_FILE_SHARE = 0.5   # a file sharing this share of its samples with an earlier one is refused
+
+
+def sample_keys(readings: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """(N,) uint64: a key of each sample's hole (or sphere) and readings (mm / rad) rounded to
+    1e-6. Two samples with equal keys are one probing written twice: two probings of a hole from
+    different poses differ by far more in some joint (poses are degrees apart; a fine encoder's
+    step is ~3e-6 rad, a linear one's ~1e-3 mm), while a log converted to degrees and saved again
+    (1e-16 relative), or written at 6 decimals (5e-7 mm, 9e-9 rad), mostly still matches, in
+    any row order (a value next to a rounding boundary may fall on the other side)."""
+    from ccmma_cli import _kernels
+    r = np.ascontiguousarray(readings, dtype=np.float64)
+    top = float(np.max(np.abs(r))) if r.size else 0.0
+    # rint(r * scale) must fit an int64; only readings beyond 4.6e9 mm or rad take a coarser step
+    scale = REPEAT_RESOLUTION if top * REPEAT_RESOLUTION < 2.0 ** 62 else 2.0 ** 62 / top
+    out = np.empty(r.shape[0], dtype=np.uint64)
+    _kernels.sample_keys(r, np.ascontiguousarray(group, dtype=np.int64), scale, out)
+    return out
+
+
+def repeated_count(keys: np.ndarray) -> int:
+    """How many samples repeat an earlier one (sample_keys equal)."""
+    s = np.sort(keys)
+    return int(np.count_nonzero(s[1:] == s[:-1]))
+
+
+def reading_warnings(readings: np.ndarray, units, group: np.ndarray | None, group_name: str = "hole") -> list[str]:
+    """What the readings (mm / rad, as read) say went wrong, without an arm: samples written twice
+    (with `group`, the hole or sphere of each), and degree columns whose values look like radians."""
+    out = []
+    deg = [j for j, u in enumerate(units) if u == "deg"]
+    if deg and readings.shape[0]:
+        top = float(np.max(np.abs(readings[:, deg])))
+        # radians declared as degrees are divided by 57.3: a whole log within +-2*pi "degrees"
+        if top <= np.deg2rad(2 * np.pi):
+            out.append(f"every column in degrees stays within +-6.3 deg (largest |q| {np.rad2deg(top):.2f} deg): "
+                       "radians declared as degrees look like this; check the angle unit (--angle-unit, or the "
+                       "session's units)")
+    if group is not None and readings.shape[0] > 1:
+        k = repeated_count(sample_keys(readings, group))
+        if k:
+            out.append(f"{k} of the {readings.shape[0]} samples repeat another sample of the same "
+                       f"{group_name} exactly (every reading "
+                       "equal to 1e-6): a log concatenated or written twice counts them twice and shrinks every "
+                       "stated uncertainty; a log streamed while the probe rests repeats readings too, and the "
+                       "stated uncertainty takes every sample as an independent probing")
+    return out
+
+
+def temperature_warnings(session: Session) -> list[str]:
+    """Temperatures more than TEMPERATURE_WARN_K from 20 °C (the arm's, a board's)."""
+    out = []
+    for what, t in (("the arm's temperature", session.arm_temperature_C),
+                    ("a board's temperature", session.board_temperature_C)):
+        if t is None or not np.size(t):
+            continue
+        lo, hi = float(np.min(t)), float(np.max(t))
+        if max(abs(lo - REFERENCE_C), abs(hi - REFERENCE_C)) > TEMPERATURE_WARN_K:
+            out.append(f"{what} reaches {lo if abs(lo - REFERENCE_C) > abs(hi - REFERENCE_C) else hi:.1f} °C, more "
+                       f"than {TEMPERATURE_WARN_K:g} K from 20 °C: the correction to 20 °C is large; check the sensor "
+                       "and the unit (41 °F is 5 °C; a dead sensor often reads 0)")
+    return out
+
+
+def session_reading_warnings(session: Session) -> list[str]:
+    """reading_warnings of a session (its units; its holes, or spheres)."""
+    if session.artefact == "sphere":
+        return reading_warnings(session.readings, session.units, session.sphere_index, "sphere")
+    return reading_warnings(session.readings, session.units, session.hole)
+
+
 def range_warnings(session: Session, arm) -> list[str]:
     """One line per joint with readings outside the arm config's range (a count, the range in
     mm or deg). For a session whose columns match the arm."""
@@ -1226,6 +1331,7 @@ def describe_session(session: Session, arm=None) -> dict:
            ("per sample" if session.arm_temperature_C.ndim == 1 else "per sample and joint")}
     if session.artefact == "sphere":
         out["sphere"] = sphere_info
+    out["warnings"] = session_reading_warnings(session) + temperature_warnings(session)
     if session.time_s is not None and session.time_s.size:
         t0, t1 = float(session.time_s.min()), float(session.time_s.max())
         out["time_s"] = {"start": t0, "end": t1, "span": t1 - t0}

@@ -249,3 +249,38 @@ def simulate_warm(arm: ArmModel, errors, placements, *, board_C: float | None, b
                   "arm_C_end": -1.0 if arm_C is None else float(arm_C[1])})
     return session, dataclasses.replace(truth, errors=np.array(errors, dtype=np.float64).reshape(arm.n_joints, 5),
                                         attrs=attrs)
+
+
+COEFFICIENT_STEP_PER_K = 1e-6   # an expansion coefficient's plausible error (alloys of one name spread so)
+COEFFICIENT_NOTE_RATIO = 3.0    # that error's effect, in stated uncertainties, worth a note
+
+
+def coefficient_note(arm: ArmModel, session, errors: np.ndarray, uncertainty: dict) -> str | None:
+    """A note when the correction to 20 °C makes an identified length depend on the arm's expansion
+    coefficients more than on the data: a coefficient off by COEFFICIENT_STEP_PER_K moves it by at
+    least COEFFICIENT_NOTE_RATIO of its stated uncertainty, which does not count the coefficients'
+    uncertainty (a reviewer's 6-axis arm at 35 °C: 23e-6/K in the config for a true 22e-6/K put l2
+    5.0 u off, as plausible)."""
+    t = joint_temperatures(session.arm_temperature_C, session.n_samples, arm.n_joints)
+    if t is None or not np.any(arm.cte_per_K):
+        return None
+    actual = np.asarray(arm.nominal) + np.asarray(errors).reshape(arm.n_joints, 5)
+    worst = None
+    for j in range(arm.n_joints):
+        if not arm.cte_per_K[j]:
+            continue
+        dT = float(np.max(np.abs(t[:, j] - REFERENCE_C)))
+        for k, f in ((0, "l"), (1, "d")):
+            name = f"{f}{j + 1}"
+            u = uncertainty.get(name)
+            if not u:
+                continue
+            shift_mm = COEFFICIENT_STEP_PER_K * dT * abs(actual[j, k])
+            if shift_mm > COEFFICIENT_NOTE_RATIO * u and (worst is None or shift_mm / u > worst[1] / worst[2]):
+                worst = (name, shift_mm, u)
+    if worst is None:
+        return None
+    name, shift_mm, u = worst
+    return (f"the correction to 20 °C makes the lengths depend on the arm's expansion coefficients: one off by "
+            f"{COEFFICIENT_STEP_PER_K:g}/K moves {name} by {shift_mm * 1e3:.1f} µm, {shift_mm / u:.1f} times its "
+            "stated uncertainty, which does not include the coefficients' or the temperatures' own uncertainty")

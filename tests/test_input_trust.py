@@ -208,8 +208,9 @@ def test_messages_keep_an_ellipsis_and_give_a_1d_index(work):
     """The hole message ended "whole numbers 0, 1, 2, ." (the dots stripped, one added), and a NaN
     in a per-sample temperature was placed at "(3, 0)" in a one-dimensional dataset."""
     from ccmma_cli.errors import SessionError
-    assert str(SessionError("bad", fix="number them 0, 1, 2, ...")).endswith("number them 0, 1, 2, ...")
-    assert str(SessionError("bad.", fix="do this.")).endswith("bad. do this.")
+    assert str(SessionError("bad", fix="number them 0, 1, 2, ...")).endswith("bad. Number them 0, 1, 2, ...")
+    # the fix is a sentence of its own ("... even with --force. choose another name." before)
+    assert str(SessionError("bad.", fix="do this.")).endswith("bad. Do this.")
 
     def nan_temperature(f):
         t = np.full(f["readings"].shape[0], 21.0)

@@ -244,7 +244,7 @@ def test_5_a_name_too_long_is_one_paragraph(work, args):
         result = run(*args, "-q")
     assert result.exit_code == 2, (result.exit_code, result.output, result.exception)
     text = " ".join(result.output.split())
-    assert "File name too long" in text and "choose a shorter name" in text and "Traceback" not in text, text
+    assert "File name too long" in text and "Choose a shorter name" in text and "Traceback" not in text, text
     assert not isinstance(result.exception, OSError)
 
 
@@ -259,7 +259,7 @@ def test_6_a_deleted_current_folder_is_one_paragraph(work, args):
     out.mkdir()
     args = [a.format(out=out, work=work) for a in args]
     r = ccmma_with_fault(work, "cwd-gone", *args, "-q")
-    refused(r, "the current folder no longer exists", "cd to an existing folder")
+    refused(r, "the current folder no longer exists", "Change to an existing folder (cd)")
     assert not any(out.iterdir())
 
 

@@ -201,7 +201,7 @@ def test_a_probe_on_a_probe_calibration_replaces_its_checks(paper, tmp_path):
 def test_accept_refuses_the_calibrations_own_session(paper, tmp_path):
     d = paper
     r = run("accept", d / "C.yaml", PAPER, "--spec", SPEC)
-    assert_refused(r, "paper-table2.h5", "fitted to", "give sessions recorded apart from the calibration",
+    assert_refused(r, "paper-table2.h5", "fitted to", "Give sessions recorded apart from the calibration",
                    "`ccmma verify` reports on the calibration's own session")
     assert "CONFORMS" not in r.output
     # the same bytes under another name are the same session

@@ -602,3 +602,23 @@ def test_read_session_says_when_a_file_does_not_fit_in_memory(tmp_path, monkeypa
     monkeypatch.setattr(session_mod, "open", lambda p, mode="r": NoRoom(open(p, mode)), raising=False)
     with pytest.raises(SessionError, match="does not fit in this machine's memory"):
         read_session(path)
+
+
+def test_read_session_refuses_a_file_larger_than_the_memory_available(tmp_path, monkeypatch):
+    """Not read until the out-of-memory killer ends the process: refused from its size."""
+    from ccmma_cli import session as session_mod
+    path = write_session(tmp_path / "s.h5", make_session())
+    monkeypatch.setattr(session_mod, "_available_memory_bytes", lambda: path.stat().st_size - 1)
+    with pytest.raises(SessionError, match="does not fit in this machine's memory"):
+        read_session(path)
+    monkeypatch.setattr(session_mod, "_available_memory_bytes", lambda: path.stat().st_size)
+    assert read_session(path).n_samples == make_session().n_samples
+
+
+def test_available_memory_is_read_from_meminfo():
+    from ccmma_cli import session as session_mod
+    value = session_mod._available_memory_bytes()
+    if Path("/proc/meminfo").exists():
+        assert value is not None and value > 0
+    else:
+        assert value is None

@@ -446,3 +446,83 @@ def test_longest_board_distance():
     assert thermal.longest_distance_mm(line) == 2499.5
     square = np.array([[0.0, 0, 0], [100, 0, 0], [0, 100, 0], [100, 100, 0]])
     assert thermal.longest_distance_mm(square) == pytest.approx(100 * np.sqrt(2), rel=1e-15)
+
+
+def test_probe_applies_the_probe_sessions_temperatures(shop_floor):
+    """Thermal review, finding 2: probe fitted the tip at the probe session's temperatures as if at
+    20 °C (a 6-axis aluminium arm at 35 °C: tool_x off by 8.6 of its stated u)."""
+    d = shop_floor["dir"]
+    arm = ["--arm", d / "alu.yaml"]
+    tool = (160.0, 5.0, 25.0)
+    found = {}
+    for name, temps in (("p20", []), ("p35", ["--board-temperature-C", "35", "--board-cte", "11.5e-6",
+                                              "--arm-temperature-C", "35"])):
+        r = run("simulate", "-o", d / f"{name}.h5", *arm, "--seed", "21", "--poses-per-hole", "20",
+                "--tool-mm", ",".join(map(str, tool)), *temps, "-q")
+        assert r.exit_code == 0, r.output
+        r = run("probe", d / "cal-cold.yaml", d / f"{name}.h5", "-o", d / f"probe-{name}", "-q", "--force")
+        assert r.exit_code == 0, r.output
+        found[name] = yaml.safe_load((d / f"probe-{name}.yaml").read_text())["probe"]
+    warm, floor = found["p35"], found["p20"]
+    assert warm["thermal_applied"] is True and floor["thermal_applied"] is False
+    # the same poses and noise (one seed) read at 35 °C: referred to 20 °C, the same tip as at 20 °C
+    # (to 0.01 of its stated u; measured 0.0012; without the correction the links expansion moved it)
+    assert warm["identified"] == floor["identified"] == ["tool_x", "tool_y"]
+    for i, k in enumerate(warm["identified"]):
+        assert abs(warm["tool_mm"][i] - floor["tool_mm"][i]) < 0.01 * floor["tool_uncertainty_mm"][k], (k, warm, floor)
+    assert any("more than 10 K from 20 °C" in w for w in warm["warnings"]), warm["warnings"]
+
+
+def test_a_pooled_file_without_arm_temperatures_is_warned_about(shop_floor, tmp_path):
+    """Thermal review, finding 1: pooled with files that record the arm's temperature, a file that
+    does not is taken at 20 °C, and said so only when it was calibrated alone."""
+    d = shop_floor["dir"]
+    bare = tmp_path / "bare.h5"
+    shutil.copyfile(d / "warm2.h5", bare)
+    with h5py.File(bare, "a") as f:
+        del f["temperature/arm_C"]
+    r = run("calibrate", d / "warm.h5", bare, "--arm", d / "alu.yaml", "-o", tmp_path / "pooled", "-q")
+    assert r.exit_code in (0, 1), r.output
+    doc = yaml.safe_load((tmp_path / "pooled.yaml").read_text())
+    assert any(str(bare.resolve()) in w and "records no arm temperature" in w for w in doc["warnings"]), doc["warnings"]
+    assert [f["arm_temperature"] for f in doc["session"]["files"]] == [True, False]
+    # and every command that applies the calibration shows it again
+    v = run("verify", tmp_path / "pooled.yaml", d / "held.h5", "-q", "--allow-implausible")
+    assert f"(from its calibration): {bare.resolve()} records no arm temperature" in " ".join(v.output.split())
+
+
+def test_temperatures_far_from_20C_are_warned_about(tmp_path):
+    """Thermal review, finding 3: 41 °F written as 41 °C (a 5 °C shop), or a dead sensor reading 0,
+    passed the 0-50 °C test and calibrated as plausible with l3 off by 0.2 mm, without a word."""
+    cold = warm_session(tmp_path, arm_temperature_C=np.full(read_session(PAPER).n_samples, 41.0))
+    r = run("inspect", cold)
+    assert "the arm's temperature reaches 41.0 °C, more than 10 K from 20 °C" in " ".join(r.output.split())
+    r = run("calibrate", cold, "-o", tmp_path / "c", "-q")
+    doc = yaml.safe_load((tmp_path / "c.yaml").read_text())
+    assert any("more than 10 K from 20 °C" in w for w in doc["warnings"]), doc["warnings"]
+    r = run("calibrate", cold, "-o", tmp_path / "nt", "-q", "--no-thermal")      # nothing corrected: no word
+    assert not any("more than 10 K" in w for w in yaml.safe_load((tmp_path / "nt.yaml").read_text())["warnings"])
+    (tmp_path / "m").mkdir()
+    mild = warm_session(tmp_path / "m")         # the arm at 20-28 °C, the board at 26 °C
+    assert "more than 10 K" not in " ".join(run("inspect", mild).output.split())
+
+
+def test_lengths_that_depend_on_the_coefficients_more_than_on_the_data_get_a_note(shop_floor, tmp_path):
+    """Thermal review, finding 5: the stated uncertainty does not count the coefficients': at 35 °C a
+    coefficient 1e-6/K off moves l2 of this arm by 9 µm, several times its u; a note says so."""
+    d = shop_floor["dir"]
+    r = run("simulate", "-o", tmp_path / "hot.h5", "--arm", d / "alu.yaml", "--seed", "8", "--arm-temperature-C", "35",
+            "-q")
+    assert r.exit_code == 0, r.output
+    assert run("calibrate", tmp_path / "hot.h5", "--arm", d / "alu.yaml", "-o", tmp_path / "C", "-q").exit_code == 0
+    doc = yaml.safe_load((tmp_path / "C.yaml").read_text())
+    note = [n for n in doc["optimizer"]["notes"] if "expansion coefficients" in n]
+    assert len(note) == 1, doc["optimizer"]["notes"]
+    name = note[0].split(" moves ")[1].split(" by ")[0]
+    u = doc["uncertainty"][name]
+    row = doc["errors"][int(name[1:]) - 1]
+    nominal = yaml.safe_load((d / "alu.yaml").read_text())["joints"][int(name[1:]) - 1][name[0]]
+    shift_um = 1e-6 * 15.0 * abs(nominal + row[name[0]]) * 1e3
+    assert f"by {shift_um:.1f} µm, {shift_um * 1e-3 / u:.1f} times" in note[0]
+    assert shift_um * 1e-3 > 3 * u
+    assert not any("expansion coefficients" in n for n in shop_floor["doc"]["cold"]["optimizer"]["notes"])

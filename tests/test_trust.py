@@ -76,12 +76,13 @@ if fault in ("replace-session-after-read", "grow-session-during-read"):
                 return self
             def __exit__(self, *exc):
                 self.fh.close()
-            def fileno(self):
-                return self.fh.fileno()
+            def __getattr__(self, name):
+                return getattr(self.fh, name)
             def read(self, *args):
                 data = self.fh.read(*args)
-                with open(self.fh.name, "ab") as out:
-                    out.write(b"appended while it was read")
+                if not args:        # the read of the whole file, not the signature's
+                    with open(self.fh.name, "ab") as out:
+                        out.write(b"appended while it was read")
                 return data
         def growing_open(p, mode="r", *a, **k):
             fh = open(p, mode, *a, **k)

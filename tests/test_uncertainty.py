@@ -69,7 +69,7 @@ def test_the_document_holds_the_full_covariance_the_scatter_and_the_reading_rang
 def test_a_calibration_without_a_covariance_is_refused_with_a_fix(paper_model):
     doc = {k: v for k, v in paper_model.document.items() if k != "covariance"}
     old = CalibrationModel(arm=paper_model.arm, errors=paper_model.errors, document=doc, source="old.yaml")
-    with pytest.raises(CalibrationError, match="calibrate again"):
+    with pytest.raises(CalibrationError, match="Calibrate again"):
         unc.point_uncertainty(old, read_session(PAPER).readings[:3], draws=200)
 
 
