@@ -91,7 +91,8 @@ def _calibration(path: Path, allow_implausible: bool = False):
     made with it, not only calibrate's own (docs/METROLOGY.md §6)."""
     from ccmma_cli.result import read_calibration
     cal = read_calibration(path, allow_implausible=allow_implausible)
-    for w in cal.document.get("warnings") or []:
+    doc = cal.document
+    for w in [*(doc.get("warnings") or []), *((doc.get("probe") or {}).get("warnings") or [])]:
         err.print(f"warning: {escape(str(path))} (from its calibration): {escape(str(w))}")
     return cal
 
@@ -765,6 +766,13 @@ def probe(
         probe_doc = pq.probe_document(fit, cal.arm.tool_mm, str(calibration), session_sha256(calibration), loaded)
         if ball is not None:
             probe_doc["tip"] = pq.tip_diameter(dataclasses.replace(cal.arm, tool_mm=fit.tool_mm), cal.errors, ball)
+            if cal.arm.thermal:
+                # a sphere session carries no temperatures (session.py): the arm is taken at 20 °C
+                probe_doc["warnings"].append(
+                    f"{ball.source}: the sphere session records no temperature and the arm '{cal.arm.name}' has "
+                    "expansion coefficients: its tip diameter is fitted with the arm at 20 °C (a 6-axis aluminium "
+                    "arm at 35 °C gave it 20 µm small); probe the sphere near 20 °C")
+                err.print(f"warning: {escape(probe_doc['warnings'][-1])}")
         yaml_path, h5_path, doc = write_probe_calibration(yaml_path, cal, probe_doc, force=force, inputs=inputs)
         if as_json:
             _print_json(doc)

@@ -142,6 +142,8 @@ def _reason(k: int, rotation: np.ndarray, J: np.ndarray, free: np.ndarray, stren
     session says it in physical terms (a direction that never changes hides the offset along it)."""
     axis = COMPONENTS[k][-1]
     direction = rotation[:, :, k]
+    # unit vectors: with temperatures the columns carry the tool's expansion factor (frames)
+    direction = direction / np.maximum(np.linalg.norm(direction, axis=1), 1e-300)[:, None]
     mean = direction.mean(axis=0)
     mean /= max(float(np.linalg.norm(mean)), 1e-300)
     spread_deg = float(np.rad2deg(np.arccos(np.clip(direction @ mean, -1.0, 1.0)).max()))

@@ -356,8 +356,11 @@ def read_calibration(path: str | os.PathLike, allow_implausible: bool = False) -
         failed = ", ".join(f"{c.get('name')} {c.get('value'):.4g} (limit {c.get('limit'):.4g})"
                            for c in cal.failed_checks) or "see its checks"
         causes = "; ".join(doc.get("likely_causes") or [])
+        # what calibrate warned of is often why (a pooled file taken at 20 °C, rejection at its limit)
+        warned = "; ".join(str(w) for w in doc.get("warnings") or [])
         raise CalibrationError(f"this calibration is IMPLAUSIBLE: it failed its plausibility checks ({failed})"
-                               + (f"; likely cause: {causes}" if causes else ""), path=path, field="checks",
+                               + (f"; likely cause: {causes}" if causes else "")
+                               + (f"; its calibration warned: {warned}" if warned else ""), path=path, field="checks",
                                fix="fix the session or the configs and calibrate again, or pass --allow-implausible "
                                    "to use it anyway")
     return cal

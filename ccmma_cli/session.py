@@ -449,7 +449,9 @@ def _read_sphere_session(f: h5py.File, path: str, arm_name: str, created: str, m
     if "temperature" in f:
         raise SessionError("expected no temperatures in a sphere session, found them: ccmma does not yet refer sphere "
                            "probings to 20 °C", path=path, field="/temperature",
-                           fix="remove /temperature (a sphere of tens of mm expands by well under a micrometre per K)")
+                           fix="remove /temperature and probe the sphere near 20 °C: the sphere itself expands by "
+                               "well under a micrometre per K, but an expanding arm is taken at 20 °C, and a 6-axis "
+                               "aluminium arm at 35 °C gave a tip diameter 20 µm small")
     if "sphere" not in f or not isinstance(f["sphere"], h5py.Group):
         raise SessionError("expected a group with attributes diameter_mm and u95_mm, found "
                            + ("nothing" if "sphere" not in f else f"a {type(f['sphere']).__name__}"),

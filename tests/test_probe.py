@@ -215,6 +215,8 @@ def test_sphere_gives_the_effective_tip_diameter(paper_cal, tmp_path):
     # sphere's poses (measured here: 5.959 +- 0.013 mm, 3.2 u); the bound is the arm's L_DIA floor, 0.05 mm
     assert abs(tip["tip_diameter_mm"] - 6.0) <= 0.05
     assert out["arm_config"]["tip_diameter_mm"] == tip["tip_diameter_mm"]
+    # an arm that does not expand: the sphere taken at 20 °C is no approximation, and no warning says so
+    assert not any("sphere session records no temperature" in w for w in out["probe"]["warnings"])
     # a board session is no sphere session
     assert_refused(run("probe", d / "C.yaml", tmp_path / "p.h5", "--sphere", tmp_path / "p.h5", "-o",
                        tmp_path / "B2"), "sphere")

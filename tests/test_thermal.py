@@ -471,6 +471,30 @@ def test_probe_applies_the_probe_sessions_temperatures(shop_floor):
     for i, k in enumerate(warm["identified"]):
         assert abs(warm["tool_mm"][i] - floor["tool_mm"][i]) < 0.01 * floor["tool_uncertainty_mm"][k], (k, warm, floor)
     assert any("more than 10 K from 20 °C" in w for w in warm["warnings"]), warm["warnings"]
+    # the reasons for the component the arm cannot see are the same (the frames' axes as unit vectors:
+    # the tool's factor in them read as a turn of 1.1 deg at 5 °C, 0 at 35 °C, where 20 °C gave 0.22)
+    assert warm["fixed_reasons"] == floor["fixed_reasons"]
+    # the probe's warnings are shown again by whatever applies its calibration
+    v = run("verify", d / "probe-p20.yaml", d / "held.h5", "-q")
+    assert "(from its calibration): " + f"{d / 'p20.h5'} records no arm temperature" in " ".join(v.output.split())
+    # a sphere session carries no temperatures: with an expanding arm its tip is fitted at 20 °C, said so
+    r = run("simulate", "--arm", d / "alu.yaml", "--tip-diameter-mm", 6, "--tool-mm", ",".join(map(str, tool)),
+            "--artefact", "sphere", "--sphere-diameter-mm", 25, "--sphere-center", "800,0,0", "--sphere-center",
+            "500,500,200", "--points-per-sphere", 25, "--seed", 31, "-o", d / "ball.h5", "-q")
+    assert r.exit_code == 0, r.output
+    r = run("probe", d / "cal-cold.yaml", d / "p20.h5", "--sphere", d / "ball.h5", "-o", d / "probe-ball", "-q",
+            "--force")
+    assert r.exit_code == 0, r.output
+    assert "the sphere session records no temperature" in " ".join(r.output.split())
+
+
+def test_a_refused_calibration_says_what_its_calibrate_warned_of(shop_floor):
+    """Probe review, finding 4: an IMPLAUSIBLE calibration was refused without the warning that
+    explains it (here: its temperatures ignored by --no-thermal)."""
+    d = shop_floor["dir"]
+    assert shop_floor["doc"]["drift-nt"]["plausible"] is False
+    r = run("verify", d / "cal-drift-nt.yaml", d / "held.h5")
+    assert_refused(r, "IMPLAUSIBLE", "its calibration warned: --no-thermal: the session's temperatures are ignored")
 
 
 def test_a_pooled_file_without_arm_temperatures_is_warned_about(shop_floor, tmp_path):
@@ -526,3 +550,20 @@ def test_lengths_that_depend_on_the_coefficients_more_than_on_the_data_get_a_not
     assert f"by {shift_um:.1f} µm, {shift_um * 1e-3 / u:.1f} times" in note[0]
     assert shift_um * 1e-3 > 3 * u
     assert not any("expansion coefficients" in n for n in shop_floor["doc"]["cold"]["optimizer"]["notes"])
+
+
+def test_probe_reasons_read_the_frames_axes_as_unit_vectors():
+    """Probe review, finding 3: with temperatures the frames' columns carry the tool's factor, and
+    the turn of a never-identified axis read 1.1 deg at 5 °C and 0 at 35 °C where 20 °C gave 0.22."""
+    from ccmma_cli import probe as pq
+    a = np.deg2rad(np.linspace(0.0, 0.22, 50))
+    rotation = np.zeros((50, 3, 3))
+    rotation[:, 0, 0] = 1.0
+    rotation[:, 1, 1], rotation[:, 2, 1] = np.cos(a), np.sin(a)
+    rotation[:, 1, 2], rotation[:, 2, 2] = -np.sin(a), np.cos(a)
+    J = np.random.default_rng(0).normal(size=(150, 3))
+    args = (2, J, np.array([0, 1]), 1e-4, 1e-3)
+    plain = pq._reason(args[0], rotation, *args[1:])
+    assert "turns by at most 0.11 deg" in plain      # from the mean direction: half the 0.22 deg span
+    for factor in (1 - 11.5e-6 * 15, 1 + 11.5e-6 * 15):      # a steel tool at 5 °C and at 35 °C
+        assert pq._reason(args[0], factor * rotation, *args[1:]) == plain
