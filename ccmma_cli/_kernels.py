@@ -1044,13 +1044,13 @@ def _splitmix(z):
 
 @njit(cache=True, nogil=True)
 def sample_keys(readings, group, scale, out):
-    """readings (N, J) mm / rad, group (N,) int64 (hole or sphere) -> out (N,) uint64: a hash of
-    the group and of every reading rounded to 1 / scale (rint(r * scale) as int64). Samples that
-    are equal at that resolution have equal keys; different ones collide with probability
-    ~2^-64 per pair. Sequential: ~10 ns per sample."""
+    """readings (N, J) mm / rad, group (N,) int64 (hole or sphere), scale (J,) -> out (N,) uint64:
+    a hash of the group and of every reading rounded to 1 / scale[j] (rint(r * scale[j]) as
+    int64). Samples that are equal at that resolution have equal keys; different ones collide
+    with probability ~2^-64 per pair. Sequential: ~20 ns per sample."""
     N, J = readings.shape
     for n in range(N):
         h = _splitmix(np.uint64(group[n]))
         for j in range(J):
-            h = _splitmix(h ^ np.uint64(np.int64(np.rint(readings[n, j] * scale))))
+            h = _splitmix(h ^ np.uint64(np.int64(np.rint(readings[n, j] * scale[j]))))
         out[n] = h

@@ -89,12 +89,20 @@ def _calibration(path: Path, allow_implausible: bool = False):
     """The calibration a command applies, with the warnings its calibrate recorded (the rejection's
     limit reached, temperatures ignored, a log written twice, ...) printed: they weaken every result
     made with it, not only calibrate's own (docs/METROLOGY.md §6)."""
-    from ccmma_cli.result import read_calibration
+    from ccmma_cli.result import read_calibration, recorded_warnings
     cal = read_calibration(path, allow_implausible=allow_implausible)
-    doc = cal.document
-    for w in [*(doc.get("warnings") or []), *((doc.get("probe") or {}).get("warnings") or [])]:
-        err.print(f"warning: {escape(str(path))} (from its calibration): {escape(str(w))}")
+    for w in recorded_warnings(cal.document):
+        err.print(f"warning: {escape(str(path))} (from its calibration): {escape(w)}")
     return cal
+
+
+def _session_warnings(sessions) -> None:
+    """The readings' own warnings (samples written twice, radians declared as degrees) of sessions a
+    calibration is applied to."""
+    from ccmma_cli.session import session_reading_warnings
+    for s in sessions:
+        for w in session_reading_warnings(s):
+            err.print(f"warning: {escape(s.source)}: {escape(w)}")
 
 
 def _triple(text: str, option: str) -> np.ndarray:
@@ -456,14 +464,17 @@ def verify(
             loaded = [fitted]
             if warning:
                 err.print(f"warning: {warning}")
+        _session_warnings(loaded)
         reports = [v.verify_session(cal, s, uncertainty=uncertainty, draws=draws, seed=seed) for s in loaded]
         for r in reports:
             for w in [*r["thermal"]["warnings"], *r.get("range_warnings", [])]:
                 err.print(f"warning: {r['session']}: {w}")
         failures = [f for r in reports for f in v.violations(r, limits)]
         if as_json:
-            _print_json({"calibration": str(calibration), "limits": limits.active(), "sessions": reports,
-                         "violations": failures, "passed": not failures})
+            from ccmma_cli.result import recorded_warnings
+            _print_json({"calibration": str(calibration), "calibration_warnings": recorded_warnings(cal.document),
+                         "limits": limits.active(), "sessions": reports, "violations": failures,
+                         "passed": not failures})
         else:
             for r in reports:
                 render.verify(r)
@@ -658,9 +669,10 @@ def measure(
         for w in warnings:
             err.print(f"warning: {w}")
         if as_json:
+            from ccmma_cli.result import recorded_warnings
             doc = {"calibration": str(calibration), "log": str(log), "arm": cal.arm.name,
                    "n_points": int(points.shape[0]), "output": str(output), "columns": list(columns),
-                   "warnings": warnings}
+                   "warnings": warnings, "calibration_warnings": recorded_warnings(cal.document)}
             if env is not None:
                 doc["envelope"] = env
             if stated is not None:
@@ -711,9 +723,11 @@ def accept(
         limits = load_spec(spec)
         cal = _calibration(calibration, allow_implausible)
         loaded = [read_session(p) for p in sessions]
+        _session_warnings(loaded)
         doc = run(cal, loaded, limits, chosen)
         if as_json:
-            _print_json(doc)
+            from ccmma_cli.result import recorded_warnings
+            _print_json({**doc, "calibration_warnings": recorded_warnings(cal.document)})
         else:
             render.accept(doc)
             render.sphere_fits(cal, [s for s in loaded if s.artefact == "sphere"])

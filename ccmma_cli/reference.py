@@ -287,7 +287,8 @@ def _splitmix(z):
 
 def sample_keys(readings, group, scale):
     """The twin of `_kernels.sample_keys`, column by column over uint64 arrays (which wrap)."""
-    q = np.rint(np.asarray(readings, dtype=np.float64) * scale).astype(np.int64).astype(np.uint64)
+    q = np.rint(np.asarray(readings, dtype=np.float64) * np.asarray(scale, dtype=np.float64)[None, :]) \
+        .astype(np.int64).astype(np.uint64)
     h = _splitmix(np.asarray(group, dtype=np.int64).astype(np.uint64))
     for j in range(q.shape[1]):
         h = _splitmix(h ^ q[:, j])

@@ -199,7 +199,7 @@ def load_fitted(path: str | os.PathLike, allow_implausible: bool = False) -> Fit
             history = {k: np.asarray(f["history"][k][()], dtype=np.float64) for k in f["history"]}
     except KeyError as exc:
         raise ReportError(f"missing a dataset ({exc.args[0] if exc.args else exc})", path=path,
-                          fix="is this a ccmma calibration file? calibrate again") from exc
+                          fix="is this a ccmma calibration file? If so, calibrate again") from exc
     if doc.get("format") != CALIBRATION_FORMAT or len(unc) != len(identified):
         raise ReportError("the identified parameters and their uncertainties do not match", path=path,
                           field="uncertainty", fix="the calibration file is damaged; calibrate again")

@@ -336,6 +336,12 @@ class CalibrationModel:
         return [c for c in self.document.get("checks") or [] if c.get("verdict") != "pass"]
 
 
+def recorded_warnings(doc: dict) -> list[str]:
+    """What the calibration's own runs warned of: calibrate's `warnings`, and a probe's
+    (`probe.warnings`); every command that applies the calibration shows them again."""
+    return [str(w) for w in [*(doc.get("warnings") or []), *((doc.get("probe") or {}).get("warnings") or [])]]
+
+
 def read_calibration(path: str | os.PathLike, allow_implausible: bool = False) -> CalibrationModel:
     """The one reader of calibration files, used by every command that takes one: the document
     (format and version checked), the arm and the error table; refused when NAME.yaml and NAME.h5
@@ -357,7 +363,7 @@ def read_calibration(path: str | os.PathLike, allow_implausible: bool = False) -
                            for c in cal.failed_checks) or "see its checks"
         causes = "; ".join(doc.get("likely_causes") or [])
         # what calibrate warned of is often why (a pooled file taken at 20 °C, rejection at its limit)
-        warned = "; ".join(str(w) for w in doc.get("warnings") or [])
+        warned = "; ".join(recorded_warnings(doc))
         raise CalibrationError(f"this calibration is IMPLAUSIBLE: it failed its plausibility checks ({failed})"
                                + (f"; likely cause: {causes}" if causes else "")
                                + (f"; its calibration warned: {warned}" if warned else ""), path=path, field="checks",

@@ -539,7 +539,7 @@ def refuse_repeated_files(sessions) -> None:
     # the same probings in another row order, or converted (degrees) and saved again, have other
     # bytes and another content hash but the same samples; some shared samples are chance at most
     # (a pose held while two logs ran), half of a file's are the same measurement given twice
-    keys = [np.unique(sample_keys(s.readings, s.sphere_index if s.artefact == "sphere" else s.hole))
+    keys = [np.unique(sample_keys(s.readings, s.sphere_index if s.artefact == "sphere" else s.hole, s.units))
             for s in sessions]
     for i, s in enumerate(sessions):
         for earlier, k in zip(sessions[:i], keys[:i], strict=True):
@@ -1198,22 +1198,30 @@ def unit_conflicts(session: Session, arm) -> list[tuple[int, str, str]]:
     return out
 
 
-REPEAT_RESOLUTION = 1e6     # 1 / (mm or rad): samples compared after rounding to 1e-6 (sample_keys)
+# Samples compared on a grid of these steps (sample_keys). A log converted to degrees and saved
+# again (1e-16 relative), or exported at 4 decimals of a degree (<= 8.7e-7 rad) and 3 of a mm (the
+# mm grid itself), stays inside one step but for the few values next to a step's edge (a grid of
+# 1e-6 missed a reviewer's 4-decimal round trip). Probings from different poses differ by more in
+# some joint; but a hole's poses of a 4-axis arm lie on a curve (one free joint), and 10^5 samples
+# of one hole (the scale benchmark's) put neighbours ~3e-5 rad apart: a grid of 1e-4 rad matched
+# 3.7 % of them, 1e-5 three in 10^6. Repeats within a file are therefore warned about from
+# REPEAT_WARN_SHARE on.
+REPEAT_STEP_RAD = 1e-5
+REPEAT_STEP_MM = 1e-3
+REPEAT_WARN_SHARE = 0.01    # repeats within one file: a warning from this share of the samples on
 REPEATED_FILE_SHARE = 0.5   # a file sharing this share of its samples with an earlier one is refused
 
 
-def sample_keys(readings: np.ndarray, group: np.ndarray) -> np.ndarray:
-    """(N,) uint64: a key of each sample's hole (or sphere) and readings (mm / rad) rounded to
-    1e-6. Two samples with equal keys are one probing written twice: two probings of a hole from
-    different poses differ by far more in some joint (poses are degrees apart; a fine encoder's
-    step is ~3e-6 rad, a linear one's ~1e-3 mm), while a log converted to degrees and saved again
-    (1e-16 relative), or written at 6 decimals (5e-7 mm, 9e-9 rad), mostly still matches, in
-    any row order (a value next to a rounding boundary may fall on the other side)."""
+def sample_keys(readings: np.ndarray, group: np.ndarray, units) -> np.ndarray:
+    """(N,) uint64: a key of each sample's hole (or sphere) and readings (mm / rad; `units` per
+    column: mm, or rad / deg for a revolute one) rounded to REPEAT_STEP_MM / REPEAT_STEP_RAD, in
+    any row order. Equal keys: one probing written twice (see REPEAT_STEP_RAD)."""
     from ccmma_cli import _kernels
     r = np.ascontiguousarray(readings, dtype=np.float64)
-    top = float(np.max(np.abs(r))) if r.size else 0.0
-    # rint(r * scale) must fit an int64; only readings beyond 4.6e9 mm or rad take a coarser step
-    scale = REPEAT_RESOLUTION if top * REPEAT_RESOLUTION < 2.0 ** 62 else 2.0 ** 62 / top
+    step = np.array([REPEAT_STEP_RAD if u in ANGLE_UNITS else REPEAT_STEP_MM for u in units], dtype=np.float64)
+    top = np.max(np.abs(r), axis=0) if r.size else np.zeros(r.shape[1])
+    # rint(r / step) must fit an int64: only readings beyond 4.6e14 steps take a coarser one
+    scale = np.minimum(1.0 / step, 2.0 ** 62 / np.maximum(top, 1e-300))
     out = np.empty(r.shape[0], dtype=np.uint64)
     _kernels.sample_keys(r, np.ascontiguousarray(group, dtype=np.int64), scale, out)
     return out
@@ -1238,13 +1246,21 @@ def reading_warnings(readings: np.ndarray, units, group: np.ndarray | None, grou
                        "radians declared as degrees look like this; check the angle unit (--angle-unit, or the "
                        "session's units)")
     if group is not None and readings.shape[0] > 1:
-        k = repeated_count(sample_keys(readings, group))
-        if k:
-            out.append(f"{k} of the {readings.shape[0]} samples repeat another sample of the same "
-                       f"{group_name} exactly (every reading "
-                       "equal to 1e-6): a log concatenated or written twice counts them twice and shrinks every "
-                       "stated uncertainty; a log streamed while the probe rests repeats readings too, and the "
-                       "stated uncertainty takes every sample as an independent probing")
+        keys = sample_keys(readings, group, units)
+        k = repeated_count(keys)
+        if k >= REPEAT_WARN_SHARE * readings.shape[0]:
+            # where: the groups with the most samples that repeat an earlier one of theirs
+            first = np.zeros(keys.size, dtype=bool)
+            first[np.unique(keys, return_index=True)[1]] = True
+            where, counts = np.unique(np.asarray(group)[~first], return_counts=True)
+            worst = ", ".join(f"{group_name} {int(g)}: {int(c)}" for g, c in
+                              sorted(zip(where, counts, strict=True), key=lambda t: -t[1])[:5])
+            out.append(f"{k} of the {readings.shape[0]} samples ({k / readings.shape[0]:.0%}) repeat another sample "
+                       f"of the same {group_name} (every reading within {REPEAT_STEP_RAD:g} rad or "
+                       f"{REPEAT_STEP_MM:g} mm; {worst}{', ...' if where.size > 5 else ''}): the stated uncertainty "
+                       "takes every sample as an independent probing, so it is too small by up to sqrt(2) when a "
+                       "log was concatenated or written twice (then remove the repeated rows), and too small too "
+                       "when an arm streamed while the probe rested (keep one sample per rest)")
     return out
 
 

@@ -114,7 +114,7 @@ def spec_from_dict(doc, source: str = "<spec>") -> Spec:
     _keys(doc, _TOP, path, "")
     if doc.get("format") != SPEC_FORMAT:
         raise ConfigError(f"expected format '{SPEC_FORMAT}', found {doc.get('format')!r}", path=path,
-                          field="format", fix="is this an acceptance specification? " + _FIX)
+                          field="format", fix="is this an acceptance specification? " + _FIX[:1].upper() + _FIX[1:])
     if doc.get("format_version") != SPEC_FORMAT_VERSION or isinstance(doc.get("format_version"), bool):
         raise ConfigError(f"expected format_version {SPEC_FORMAT_VERSION}, found {doc.get('format_version')!r}",
                           path=path, field="format_version", fix="this ccmma reads ccmma-spec version 1")

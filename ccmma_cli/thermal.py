@@ -269,7 +269,8 @@ def coefficient_note(arm: ArmModel, session, errors: np.ndarray, uncertainty: di
     for j in range(arm.n_joints):
         if not arm.cte_per_K[j]:
             continue
-        dT = float(np.max(np.abs(t[:, j] - REFERENCE_C)))
+        # the fitted length moves with the mean offset from 20 °C (a drift 20 -> 30 °C: 5 K, not 10)
+        dT = abs(float(np.mean(t[:, j] - REFERENCE_C)))
         for k, f in ((0, "l"), (1, "d")):
             name = f"{f}{j + 1}"
             u = uncertainty.get(name)

@@ -151,7 +151,8 @@ def test_table2_arm_fails_before_calibration_and_conforms_after_at_five_placemen
 
 def test_exit_code_and_json_document_shape(world, tmp_path):
     code, doc = _accept_json(world, "held.h5", "sphere.h5")
-    assert set(doc) == {"decision", "tests"}
+    assert set(doc) == {"decision", "tests", "calibration_warnings"}
+    assert doc["calibration_warnings"] == []        # what the calibration's runs warned of: nothing here
     keys = {"test", "session", "placement", "holes", "length_mm", "count", "value_um", "mpe_um", "u_um", "decision"}
     assert all(set(r) == keys for r in doc["tests"])
     assert {r["test"] for r in doc["tests"]} == {"E_UNI", "L_DIA", "P_SIZE", "P_FORM"}

@@ -38,30 +38,34 @@ def _with_rows(session, idx):
 def test_sample_keys_kernel_matches_its_twin(J):
     rng = np.random.default_rng(J)
     r = rng.normal(0.0, 300.0, (2000, J))
-    r[::7] = np.round(r[::7], 2)          # values on and next to rounding boundaries
+    r[::7] = np.round(r[::7], 2) + 0.005  # values on and next to the steps' edges
     r[3, 0] = -0.0
-    r[4] = 1e9 * np.sign(r[4])
+    r[4] = 1e12 * np.sign(r[4])
     group = rng.integers(0, 12, 2000)
+    scale = np.where(np.arange(J) % 2 == 0, 1e4, 1e2)       # per column: a rad step, a mm step
     out = np.empty(2000, dtype=np.uint64)
-    _kernels.sample_keys(r, group, 1e9, out)
-    np.testing.assert_array_equal(out, reference.sample_keys(r, group, 1e9))
+    _kernels.sample_keys(r, group, scale, out)
+    np.testing.assert_array_equal(out, reference.sample_keys(r, group, scale))
 
 
 def test_sample_keys_match_the_same_samples_in_any_order_and_unit_only():
     s = read_session(PAPER)
-    keys = sample_keys(s.readings, s.hole)
+    keys = sample_keys(s.readings, s.hole, s.units)
     assert repeated_count(keys) == 0
     perm = np.random.default_rng(0).permutation(s.n_samples)
-    np.testing.assert_array_equal(sample_keys(s.readings[perm], s.hole[perm]), keys[perm])
+    np.testing.assert_array_equal(sample_keys(s.readings[perm], s.hole[perm], s.units), keys[perm])
     # to degrees and back: the readings move by ~1e-16 relative, the keys do not
     back = np.deg2rad(np.rad2deg(s.readings))
     assert not np.array_equal(back, s.readings)
-    np.testing.assert_array_equal(sample_keys(back, s.hole), keys)
-    # a real difference of 1e-5 rad in one joint (a few encoder steps), or another hole, is another sample
+    np.testing.assert_array_equal(sample_keys(back, s.hole, s.units), keys)
+    # written at 4 decimals of a degree and 3 of a mm: all but the few values next to a step's edge
+    rounded = np.column_stack([np.round(s.readings[:, 0], 3), np.deg2rad(np.round(np.rad2deg(s.readings[:, 1:]), 4))])
+    assert np.isin(sample_keys(rounded, s.hole, s.units), keys).mean() > 0.75
+    # a pose 1e-3 rad (0.06 deg) away in one joint, or another hole, is another sample
     moved = s.readings.copy()
-    moved[:, 2] += 1e-5
-    assert not np.isin(sample_keys(moved, s.hole), keys).any()
-    assert not np.isin(sample_keys(s.readings, s.hole + 1), keys).any()
+    moved[:, 2] += 1e-3
+    assert not np.isin(sample_keys(moved, s.hole, s.units), keys).any()
+    assert not np.isin(sample_keys(s.readings, s.hole + 1, s.units), keys).any()
 
 
 def test_no_sample_session_warns_of_repeats_or_radians():
@@ -75,7 +79,8 @@ def test_a_log_written_twice_is_warned_about_by_calibrate_and_inspect(tmp_path):
     r = run("inspect", twice)
     assert r.exit_code == 0, r.output
     text = " ".join(r.output.split())
-    assert f"{s.n_samples} of the {2 * s.n_samples} samples repeat another sample of the same hole" in text
+    assert f"{s.n_samples} of the {2 * s.n_samples} samples (50%) repeat another sample of the same hole" in text
+    assert "then remove the repeated rows" in text
     r = run("calibrate", twice, "-o", tmp_path / "C", "-q")
     assert r.exit_code == 0, r.output
     doc = yaml.safe_load((tmp_path / "C.yaml").read_text())
@@ -133,3 +138,19 @@ def test_measure_warns_of_a_radian_log_read_as_degrees(tmp_path):
     assert "radians declared as degrees look like this" in " ".join(r.output.split())
     r = run("measure", tmp_path / "C.yaml", log, "-o", tmp_path / "right.csv", "--angle-unit", "rad")
     assert r.exit_code == 0 and "radians declared" not in r.output, r.output
+
+
+def test_a_log_exported_at_4_decimals_of_a_degree_given_with_the_original_is_refused(tmp_path):
+    """Second review, finding 1: a grid of 1e-6 missed the same log exported as people export it
+    (degrees at 4 decimals, mm at 3) and imported again; it was calibrated with the original, every
+    uncertainty sqrt(2) too small."""
+    s = read_session(PAPER)
+    log = tmp_path / "export.csv"
+    rows = ["hole,placement,z1,q2,q3,q4"] + [
+        f"{h},{p},{r[0]:.3f},{np.rad2deg(r[1]):.4f},{np.rad2deg(r[2]):.4f},{np.rad2deg(r[3]):.4f}"
+        for h, p, r in zip(s.hole, s.placement, s.readings, strict=True)]
+    log.write_text("\n".join(rows) + "\n")
+    r = run("import-csv", log, "-o", tmp_path / "again.h5", "--arm", "ccmma-4dof", "--angle-unit", "deg", "-q")
+    assert r.exit_code == 0, r.output
+    assert_refused(run("calibrate", PAPER, tmp_path / "again.h5", "-o", tmp_path / "X", "-q"),
+                   "samples repeat samples of", "counted twice")

@@ -550,6 +550,14 @@ def test_lengths_that_depend_on_the_coefficients_more_than_on_the_data_get_a_not
     assert f"by {shift_um:.1f} µm, {shift_um * 1e-3 / u:.1f} times" in note[0]
     assert shift_um * 1e-3 > 3 * u
     assert not any("expansion coefficients" in n for n in shop_floor["doc"]["cold"]["optimizer"]["notes"])
+    # a drift 20 -> 30 °C moves the lengths with its mean offset (5 K), not its largest (10 K): the
+    # second review measured 2.56 u where the largest offset claimed 4.4 u
+    r = run("simulate", "-o", tmp_path / "drift.h5", "--arm", d / "alu.yaml", "--seed", "8", "--arm-temperature-C",
+            "20:30", "-q")
+    assert r.exit_code == 0, r.output
+    assert run("calibrate", tmp_path / "drift.h5", "--arm", d / "alu.yaml", "-o", tmp_path / "D", "-q").exit_code == 0
+    doc = yaml.safe_load((tmp_path / "D.yaml").read_text())
+    assert not any("expansion coefficients" in n for n in doc["optimizer"]["notes"]), doc["optimizer"]["notes"]
 
 
 def test_probe_reasons_read_the_frames_axes_as_unit_vectors():
