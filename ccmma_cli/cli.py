@@ -459,12 +459,12 @@ def verify(
         if sessions:
             from ccmma_cli.session import read_session
             loaded = [read_session(p) for p in sessions]
+            _session_warnings(loaded)        # the fitted session's are among the calibration's own
         else:
             fitted, warning = v.fitted_session(cal)
             loaded = [fitted]
             if warning:
                 err.print(f"warning: {warning}")
-        _session_warnings(loaded)
         reports = [v.verify_session(cal, s, uncertainty=uncertainty, draws=draws, seed=seed) for s in loaded]
         for r in reports:
             for w in [*r["thermal"]["warnings"], *r.get("range_warnings", [])]:

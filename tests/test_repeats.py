@@ -88,6 +88,11 @@ def test_a_log_written_twice_is_warned_about_by_calibrate_and_inspect(tmp_path):
     # the session as recorded: no such warning
     assert run("calibrate", PAPER, "-o", tmp_path / "D", "-q").exit_code == 0
     assert not any("repeat" in w for w in yaml.safe_load((tmp_path / "D.yaml").read_text())["warnings"])
+    # a calibration applied to a session written twice says so too (verify's statistics count it twice)
+    r = run("verify", tmp_path / "D.yaml", twice, "-q")
+    assert r.exit_code == 0, r.output
+    assert "samples (50%) repeat another sample of the same hole" in " ".join(r.output.split())
+    assert "repeat another" not in run("verify", tmp_path / "D.yaml", PAPER, "-q").output
 
 
 def test_a_second_file_with_the_same_samples_reordered_or_in_degrees_is_refused(tmp_path):
