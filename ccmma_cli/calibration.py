@@ -90,23 +90,26 @@ def session_warnings(arm: ArmModel, session: Session, thermal: bool = True) -> l
             out.append(f"placement {int(p)} has only one hole ({int(np.sum(session.placement == p))} samples): "
                        "it adds repeatability but no length information")
     out += range_warnings(session, arm)
-    out += session_reading_warnings(session)
-    if thermal:
-        out += temperature_warnings(session)
+    # per file: a file's readings and temperatures are its own (pooled, another file's samples
+    # would count as its repeats, and its board's temperature is folded into a factor)
+    parts = session.parts or (session,)
+    for part in parts:
+        name = f"{part.source}: " if session.parts else ""
+        out += [name + w for w in session_reading_warnings(part)]
+        if thermal:
+            out += [name + w for w in temperature_warnings(part)]
     if not thermal and session.has_temperatures:
         out.append("--no-thermal: the session's temperatures are ignored, so the errors are those of the arm at the "
                    "session's temperatures, not referred to 20 °C")
-    elif thermal and arm.thermal and session.arm_temperature_C is not None:
-        # pooled files: one without arm temperatures is at 20 °C, as it would be alone, and says so
-        # as it would alone (pool_sessions fills in 20 °C, which hid it)
-        for f in session.files:
-            if not f.get("arm_temperature", True):
-                out.append(f"{f['path']} records no arm temperature (/temperature/arm_C) but the arm '{arm.name}' "
-                           "has expansion coefficients: its samples are taken at 20 °C")
-    elif thermal and arm.thermal and session.arm_temperature_C is None:
-        out.append(f"the arm '{arm.name}' has expansion coefficients but the session records no arm temperature "
-                   "(/temperature/arm_C): the arm is taken at 20 °C")
-    elif thermal and not arm.thermal and session.arm_temperature_C is not None:
+    elif thermal and arm.thermal:
+        bare = [part for part in parts if part.arm_temperature_C is None]
+        if len(bare) == len(parts):
+            out.append(f"the arm '{arm.name}' has expansion coefficients but the session records no arm temperature "
+                       "(/temperature/arm_C): the arm is taken at 20 °C")
+        else:   # pooled with files that have them: the file is at 20 °C, as it would be alone
+            out += [f"{part.source} records no arm temperature (/temperature/arm_C) but the arm '{arm.name}' has "
+                    "expansion coefficients: its samples are taken at 20 °C" for part in bare]
+    elif thermal and session.arm_temperature_C is not None:
         out.append(f"the session records arm temperatures but the arm config '{arm.name}' gives no expansion "
                    "coefficients (cte_per_K per joint, tool_cte_per_K): the arm is taken as not expanding")
     return out

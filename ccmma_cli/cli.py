@@ -342,6 +342,8 @@ def _inspect_calibration(path: Path, as_json: bool) -> None:
               f"identified errors, created {info['created'] or '-'}, fitted on {info['session'] or '-'}")
     out.print("plausibility: " + ("all checks passed" if info["plausible"] is not False
                                   else "IMPLAUSIBLE (" + ", ".join(info["failed_checks"]) + ")"))
+    for w in info["warnings"]:
+        err.print(f"warning: {escape(w)}")
     out.print("probe tip (tool_mm): " + ", ".join(f"{v:+.4f}" for v in info["tool_mm"]) + " mm")
     if "probe" in info:
         pr = info["probe"]

@@ -22,17 +22,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ccmma_cli.arm import ArmModel
+from ccmma_cli.arm import ArmModel, short_repr
 from ccmma_cli.errors import SessionError
 from ccmma_cli.session import (
     ANGLE_UNITS,
-    MAX_CTE_PER_K,
     MAX_HOLES,
     MAX_INDEX,
     MAX_PITCH_MM,
     MAX_SPHERE_DIAMETER_MM,
     MIN_SAMPLES_PER_SPHERE,
     Session,
+    check_board_cte,
     check_samples_per_hole,
     check_temperatures,
     existing_file,
@@ -46,8 +46,8 @@ _BAD_DELIMITERS = set('0123456789+-eE"\r\n')
 _INT_RE = re.compile(r"\+?[0-9]+")
 _NUMBER_RE = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?")
 _NONFINITE = {"nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity", "+infinity", "-infinity"}
-_SHOWN_CHARS = 20          # a cell is quoted up to this many characters: a 5000-digit cell is not echoed whole
-_SHOWN_NAME_CHARS = 60     # a column name likewise (a whole TSV header read as one cell can be long)
+_SHOWN_CHARS = 24          # a cell is quoted up to this many characters: a 5000-digit cell is not echoed whole
+_SHOWN_NAME_CHARS = 64     # a column name likewise (a whole TSV header read as one cell can be long)
 # Placement numbers index per-placement arrays densely: /temperature/board_C holds one value for
 # every number 0..max (docs/FORMATS.md §2.2) and pooled sessions number each file's placements
 # after the previous file's max + 1, so a date code 20261218 as a placement made a 162 MB session
@@ -108,9 +108,8 @@ def _check_dialect(path: str, delimiter: str, decimal: str) -> None:
                            field="delimiter", fix="Use , ; tab, space or |")
 
 
-def _shown(text: str, limit: int = _SHOWN_CHARS) -> str:
-    """The text quoted for a message, cut after `limit` characters (marked with '...')."""
-    return f"{text[:limit]!r}..." if len(text) > limit else repr(text)
+def _shown(cell: str) -> str:
+    return short_repr(cell, _SHOWN_CHARS)
 
 
 def _expected_columns(arm: ArmModel, require_hole: bool) -> str:
@@ -208,7 +207,7 @@ def parse_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad
             hint = " (a trailing delimiter, or an index column written by pandas)"
             fix = "Remove it: drop the trailing delimiter, or write the file with pandas' to_csv(index=False)"
         else:
-            what = f"unknown column {_shown(name, _SHOWN_NAME_CHARS)} (column {k + 1})"
+            what = f"unknown column {short_repr(name, _SHOWN_NAME_CHARS)} (column {k + 1})"
         if len(header) == 1:
             # one header cell: the file is split by another delimiter than the one used to read it
             other = next((d for d in _DELIMITER_HINTS if d[0] in name and d[0] != delimiter), None)
@@ -392,16 +391,11 @@ def read_csv_log(path: str | os.PathLike, arm: ArmModel, angle_unit: str = "rad"
         raise SessionError(f"expected a hole pitch > 0 and <= {MAX_PITCH_MM:g} mm, found {pitch_mm!r}", path=source,
                            field="pitch_mm",
                            fix="Pass --pitch-mm with the board's nominal pitch (paper: 100)")
-    cte = board_cte_per_K
-    # the session reader's own test of /board attr cte_per_K: without it a coefficient in ppm/K (or
-    # NaN) was written, "wrote ..." exit 0, and every reader of the session then refused it
-    if cte is not None and not (isinstance(cte, int | float) and math.isfinite(cte) and abs(cte) <= MAX_CTE_PER_K):
-        # a value a plausible number of ppm/K (0.1 to 1000) most likely is one
-        ppm = (f" ({cte:g} ppm/K is {cte:g}e-6 1/K)" if isinstance(cte, int | float) and math.isfinite(cte)
-               and 0.1 <= abs(cte) <= 1e3 else "")
-        raise SessionError(f"expected the board's linear expansion coefficient in 1/K, |value| <= "
-                           f"{MAX_CTE_PER_K:g}, found {cte!r}{ppm}", path=source, field="board_cte_per_K",
-                           fix="Pass --board-cte in 1/K, e.g. 11.5e-6 for 11.5 ppm/K (steel)")
+    if board_cte_per_K is not None:
+        # before the log is parsed: the session reader's own test (a coefficient in ppm/K, or NaN, was
+        # written, "wrote ..." exit 0, and every reader of the session then refused it)
+        check_board_cte(board_cte_per_K, source, "board_cte_per_K",
+                        "Pass --board-cte in 1/K, e.g. 11.5e-6 for 11.5 ppm/K (steel)")
     log = parse_csv_log(path, arm, angle_unit=angle_unit, delimiter=delimiter, decimal=decimal,
                         require_hole=require_hole)
     n = log.n_samples

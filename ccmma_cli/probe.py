@@ -229,8 +229,9 @@ def qualify_sessions(arm: ArmModel, errors: np.ndarray, sessions, tolerance: flo
     from ccmma_cli.session import pool_sessions, temperature_warnings
     from ccmma_cli.thermal import Scales, log_policy
     s = pool_sessions(sessions)
-    apply, warnings = True, []
+    warnings = []
     for one in sessions:
+        # whether to apply depends on the calibration alone (--no-thermal); what to say, on each file
         apply, said = log_policy(calibration_doc or {}, arm, one.arm_temperature_C is not None,
                                  one.board_temperature_C is not None, source=one.source)
         warnings += said + ([f"{one.source}: {w}" for w in temperature_warnings(one)] if apply else [])

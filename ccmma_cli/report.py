@@ -47,7 +47,7 @@ from ccmma_cli.atomic import (
 )
 from ccmma_cli.design import Design, ErrorStats, Summary
 from ccmma_cli.errors import CcmmaError, OutputError
-from ccmma_cli.result import CALIBRATION_FORMAT, plain, read_calibration
+from ccmma_cli.result import CALIBRATION_FORMAT, plain, read_calibration, recorded_warnings
 
 INSTALL_HINT = ("install the optional plot extra: pip install 'ccmma[plot]' (in a checkout: "
                 ".venv/bin/python -m pip install -e '.[plot]')")
@@ -832,7 +832,7 @@ def render_html(fit: Fitted, tables: dict, session_reports: list[dict], calibrat
              f"{_e(_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds'))} from {_e(calibration_h5.name)}. "
              "Lengths in mm, angles in rad unless a figure says otherwise.</p>")
     p.append(f'<table class="meta" id="meta"><tbody>\n{meta}\n</tbody></table>')
-    for w in doc.get("warnings") or []:
+    for w in recorded_warnings(doc):        # calibrate's, and a probe's
         p.append(f'<p class="warn">warning: {_e(w)}</p>')
     for n in o.get("notes") or []:
         p.append(f'<p class="muted">note: {_e(n)}</p>')

@@ -446,9 +446,9 @@ def describe_calibration(cal: CalibrationModel) -> dict:
            "tool_mm": [float(v) for v in cal.arm.tool_mm], "plausible": doc.get("plausible"),
            "failed_checks": [c.get("name") for c in cal.failed_checks],
            "identified": list(doc.get("identified") or []), "session": (doc.get("session") or {}).get("path"),
-           "created": (doc.get("run") or {}).get("created")}
+           "created": (doc.get("run") or {}).get("created"), "warnings": recorded_warnings(doc)}
     if "probe" in doc:
         pr = doc["probe"]
         out["probe"] = {k: pr.get(k) for k in ("tool_mm", "previous_tool_mm", "tool_uncertainty_mm", "identified",
-                                               "fixed", "fixed_reasons")}
+                                               "fixed", "fixed_reasons", "thermal_applied")}
     return plain(out)

@@ -12,6 +12,7 @@ import hashlib
 import io
 import math
 import os
+import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -73,6 +74,7 @@ class Session:
     sphere_diameter_mm: float | None = None   # certified diameter of the reference sphere
     sphere_u95_mm: float | None = None        # its certificate's expanded uncertainty (k = 2)
     sphere_index: np.ndarray | None = None    # (N,) int64: which sphere (or position of it) per sample
+    parts: tuple = ()               # pooled sessions only: the files' own sessions (their warnings are per file)
 
     @property
     def n_samples(self) -> int:
@@ -92,6 +94,12 @@ class Session:
     @property
     def n_joints(self) -> int:
         return int(self.readings.shape[1])
+
+    @functools.cached_property
+    def repeat_keys(self) -> np.ndarray:
+        """`sample_keys` of this session's samples, computed once (refusing repeated files and the
+        repeated-sample warning each ask)."""
+        return sample_keys(self.readings, self.sphere_index if self.artefact == "sphere" else self.hole, self.units)
 
     @functools.cached_property
     def content_sha256(self) -> str:
@@ -539,8 +547,7 @@ def refuse_repeated_files(sessions) -> None:
     # the same probings in another row order, or converted (degrees) and saved again, have other
     # bytes and another content hash but the same samples; some shared samples are chance at most
     # (a pose held while two logs ran), half of a file's are the same measurement given twice
-    keys = [np.unique(sample_keys(s.readings, s.sphere_index if s.artefact == "sphere" else s.hole, s.units))
-            for s in sessions]
+    keys = [np.unique(s.repeat_keys) for s in sessions]
     for i, s in enumerate(sessions):
         for earlier, k in zip(sessions[:i], keys[:i], strict=True):
             shared = int(np.count_nonzero(np.isin(keys[i], k, assume_unique=True)))
@@ -598,7 +605,7 @@ def pool_sessions(sessions: list[Session]) -> Session:
         time_s=times, arm_temperature_C=temps, board_temperature_C=None, board_cte_per_K=None,
         source=" + ".join(s.source for s in sessions), sha256="", boards_mm=boards, files=tuple(files),
         board_factors=None if all(v == 1.0 for v in factors.values()) else factors,
-        has_truth=any(s.has_truth for s in sessions))
+        has_truth=any(s.has_truth for s in sessions), parts=tuple(sessions))
 
 
 def read_session(path: str | os.PathLike) -> Session:
@@ -615,15 +622,15 @@ def read_session(path: str | os.PathLike) -> Session:
     source = str(path)
     p = existing_file(source)
     data = _read_bytes(p, source)
-    if len(data) < HASH_THREAD_BYTES:
-        return dataclasses.replace(_read_file_object(io.BytesIO(data), source),
-                                   sha256=hashlib.sha256(data).hexdigest())
+
+    def digest() -> str:
+        return hashlib.sha256(data).hexdigest()
     # hashlib lets go of the GIL over a large buffer: the hash (~0.045 s per 48 MB) runs on a
     # second core while this thread parses and validates the same bytes
     with ThreadPoolExecutor(1) as pool:
-        digest = pool.submit(lambda: hashlib.sha256(data).hexdigest())
+        hashing = pool.submit(digest) if len(data) >= HASH_THREAD_BYTES else None
         session = _read_file_object(io.BytesIO(data), source)
-        return dataclasses.replace(session, sha256=digest.result())
+        return dataclasses.replace(session, sha256=digest() if hashing is None else hashing.result())
 
 
 HASH_THREAD_BYTES = 1 << 22     # below 4 MB the hash takes < 4 ms: no thread
@@ -640,17 +647,18 @@ def _read_bytes(p: Path, source: str) -> bytes:
                                    "it is not HDF5, or it is truncated or corrupt", path=source, field="/",
                                    fix=_FIX_CORRUPT)
             fh.seek(0)
+            too_large = SessionError(f"the file ({before.st_size / 1e9:.1f} GB) does not fit in this machine's "
+                                     "memory", path=source, fix="Split the session into several files (one per "
+                                     "placement) and give them together")
             available = _available_memory_bytes()
+            # a size beyond the memory free now would be allocated and then filled page by page
+            # until the kernel's out-of-memory killer ends the process: refused before
+            if available is not None and before.st_size > available:
+                raise too_large
             try:
-                # a size beyond the memory free now would be allocated and then filled page by page
-                # until the kernel's out-of-memory killer ends the process: refused before
-                if available is not None and before.st_size > available:
-                    raise MemoryError
                 data = fh.read()
             except MemoryError:
-                raise SessionError(f"the file ({before.st_size / 1e9:.1f} GB) does not fit in this machine's "
-                                   "memory", path=source, fix="Split the session into several files (one per "
-                                   "placement) and give them together") from None
+                raise too_large from None
             after = os.fstat(fh.fileno())
     except OSError as exc:
         raise SessionError(f"cannot read it ({exc.strerror or exc})", path=source,
@@ -854,6 +862,20 @@ TEMPERATURE_WARN_K = 10.0
 MAX_CTE_PER_K = 1e-3
 
 
+def check_board_cte(cte, path, field: str, fix: str, found: str | None = None) -> None:
+    """A board's linear expansion coefficient: finite, |value| <= MAX_CTE_PER_K (1/K). One test for
+    the reader, the writer (simulate, import-csv) and the importer's option, so that nothing writes
+    a session that every reader then refuses."""
+    if isinstance(cte, int | float) and not isinstance(cte, bool) and math.isfinite(cte) and abs(cte) <= MAX_CTE_PER_K:
+        return
+    # a value that is a plausible number of ppm/K (0.1 to 1000) most likely is one
+    ppm = (f" ({cte:g} ppm/K is {cte:g}e-6 1/K)" if isinstance(cte, int | float) and not isinstance(cte, bool)
+           and math.isfinite(cte) and 0.1 <= abs(cte) <= 1e3 else "")
+    raise SessionError(f"expected the board's linear expansion coefficient in 1/K, |value| <= {MAX_CTE_PER_K:g} "
+                       f"(steel 11.5e-6, invar 1.2e-6), found {found if found is not None else repr(cte)}{ppm}",
+                       path=path, field=field, fix=fix)
+
+
 def check_temperatures(values: np.ndarray, path: str, field_name: str) -> None:
     """Finite, and within TEMPERATURE_RANGE_C (°C): a NaN or a Kelvin value is refused by name."""
     _check_finite(values, path, field_name, "row", fix="Repair or drop the temperatures (they are optional)")
@@ -871,10 +893,8 @@ def _read_temperatures(f: h5py.File, board: h5py.Group, path: str, n: int, n_joi
     out: dict = {}
     if "cte_per_K" in board.attrs:
         cte = _to_float(board.attrs["cte_per_K"])
-        if cte is None or not math.isfinite(cte) or abs(cte) > MAX_CTE_PER_K:
-            raise SessionError(f"expected the board's linear expansion coefficient in 1/K (steel 11.5e-6, invar "
-                               f"1.2e-6), found {_found(board.attrs['cte_per_K'])}", path=path,
-                               field="/board attr cte_per_K", fix="Write it in 1/K, e.g. 1.15e-5")
+        check_board_cte(cte, path, "/board attr cte_per_K", "Write it in 1/K, e.g. 1.15e-5",
+                        found=_found(board.attrs["cte_per_K"]))
         out["board_cte_per_K"] = float(cte)
     if "temperature" not in f:
         return out
@@ -1052,6 +1072,9 @@ def write_session(path: str | os.PathLike, session: Session, truth: Truth | None
     of that name (import-csv: IMPORT_CSV_WRITER, what IMPORTED_SESSION_KIND recognises). Returns
     the path written."""
     target = str(path)
+    if session.board_cte_per_K is not None:    # what the reader would refuse is not written
+        check_board_cte(session.board_cte_per_K, target, "board_cte_per_K",
+                        "Give the coefficient in 1/K, e.g. 11.5e-6 for 11.5 ppm/K (steel)")
     if angle_unit not in ANGLE_UNITS:
         raise SessionError(f"expected an angle unit rad or deg, found {angle_unit!r}", path=target,
                            field="angle_unit", fix="Use 'rad' or 'deg'")
@@ -1210,20 +1233,27 @@ REPEAT_STEP_RAD = 1e-5
 REPEAT_STEP_MM = 1e-3
 REPEAT_WARN_SHARE = 0.01    # repeats within one file: a warning from this share of the samples on
 REPEATED_FILE_SHARE = 0.5   # a file sharing this share of its samples with an earlier one is refused
+KEYS_KERNEL_SAMPLES = 100_000   # below, sample_keys runs in numpy when numba is not loaded (~10 ms)
 
 
 def sample_keys(readings: np.ndarray, group: np.ndarray, units) -> np.ndarray:
     """(N,) uint64: a key of each sample's hole (or sphere) and readings (mm / rad; `units` per
     column: mm, or rad / deg for a revolute one) rounded to REPEAT_STEP_MM / REPEAT_STEP_RAD, in
     any row order. Equal keys: one probing written twice (see REPEAT_STEP_RAD)."""
-    from ccmma_cli import _kernels
     r = np.ascontiguousarray(readings, dtype=np.float64)
     step = np.array([REPEAT_STEP_RAD if u in ANGLE_UNITS else REPEAT_STEP_MM for u in units], dtype=np.float64)
     top = np.max(np.abs(r), axis=0) if r.size else np.zeros(r.shape[1])
     # rint(r / step) must fit an int64: only readings beyond 4.6e14 steps take a coarser one
     scale = np.minimum(1.0 / step, 2.0 ** 62 / np.maximum(top, 1e-300))
+    group = np.ascontiguousarray(group, dtype=np.int64)
+    if r.shape[0] < KEYS_KERNEL_SAMPLES and "numba" not in sys.modules:
+        # `inspect` of an ordinary session need not load numba (0.3 s) for a few ms of numpy: the
+        # kernel's twin computes the same keys (tests/test_repeats.py)
+        from ccmma_cli.reference import sample_keys as numpy_keys
+        return numpy_keys(r, group, scale)
+    from ccmma_cli import _kernels
     out = np.empty(r.shape[0], dtype=np.uint64)
-    _kernels.sample_keys(r, np.ascontiguousarray(group, dtype=np.int64), scale, out)
+    _kernels.sample_keys(r, group, scale, out)
     return out
 
 
@@ -1233,9 +1263,11 @@ def repeated_count(keys: np.ndarray) -> int:
     return int(np.count_nonzero(s[1:] == s[:-1]))
 
 
-def reading_warnings(readings: np.ndarray, units, group: np.ndarray | None, group_name: str = "hole") -> list[str]:
+def reading_warnings(readings: np.ndarray, units, group: np.ndarray | None, group_name: str = "hole",
+                     keys: np.ndarray | None = None) -> list[str]:
     """What the readings (mm / rad, as read) say went wrong, without an arm: samples written twice
-    (with `group`, the hole or sphere of each), and degree columns whose values look like radians."""
+    (with `group`, the hole or sphere of each; `keys`: their sample_keys if known), and degree
+    columns whose values look like radians."""
     out = []
     deg = [j for j, u in enumerate(units) if u == "deg"]
     if deg and readings.shape[0]:
@@ -1246,7 +1278,7 @@ def reading_warnings(readings: np.ndarray, units, group: np.ndarray | None, grou
                        "radians declared as degrees look like this; check the angle unit (--angle-unit, or the "
                        "session's units)")
     if group is not None and readings.shape[0] > 1:
-        keys = sample_keys(readings, group, units)
+        keys = sample_keys(readings, group, units) if keys is None else keys
         k = repeated_count(keys)
         if k >= REPEAT_WARN_SHARE * readings.shape[0]:
             # where: the groups with the most samples that repeat an earlier one of theirs
@@ -1282,8 +1314,9 @@ def temperature_warnings(session: Session) -> list[str]:
 def session_reading_warnings(session: Session) -> list[str]:
     """reading_warnings of a session (its units; its holes, or spheres)."""
     if session.artefact == "sphere":
-        return reading_warnings(session.readings, session.units, session.sphere_index, "sphere")
-    return reading_warnings(session.readings, session.units, session.hole)
+        return reading_warnings(session.readings, session.units, session.sphere_index, "sphere",
+                                keys=session.repeat_keys)
+    return reading_warnings(session.readings, session.units, session.hole, keys=session.repeat_keys)
 
 
 def range_warnings(session: Session, arm) -> list[str]:

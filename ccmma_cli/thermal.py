@@ -217,6 +217,11 @@ def simulate_warm(arm: ArmModel, errors, placements, *, board_C: float | None, b
     table at 20 °C. Each hole is simulated with its own arm, so a drift costs one simulation per hole."""
     import dataclasses
 
+    from ccmma_cli.session import check_board_cte
+    if board_C is not None and board_cte_per_K is not None:
+        # before the board is expanded by it (11.5 for 11.5e-6 put every hole out of reach)
+        check_board_cte(board_cte_per_K, None, "--board-cte", "Give it in 1/K, e.g. 11.5e-6 for 11.5 ppm/K (steel)")
+
     from ccmma_cli.simulate import simulate_session
     bscale = 1.0 if board_C is None else 1.0 + board_cte_per_K * (board_C - REFERENCE_C)
     slots = [(p, k) for p in range(len(placements)) for k in range(n_holes)]

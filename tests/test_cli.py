@@ -234,3 +234,5 @@ def test_report_runs_without_the_kernels(tmp_path):
         return p.stderr.strip().splitlines()[-1]
     assert loaded("report", tmp_path / "c.h5", "-o", tmp_path / "rep", "-q") == "False False"
     assert loaded("report", tmp_path / "c.h5", PAPER, "-o", tmp_path / "rep2", "-q") == "True False"
+    # inspect neither: its repeated-sample keys of an ordinary session are numpy's (0.29 s against 0.64 s)
+    assert loaded("inspect", PAPER, "-q") == "False False"

@@ -48,6 +48,18 @@ def test_sample_keys_kernel_matches_its_twin(J):
     np.testing.assert_array_equal(out, reference.sample_keys(r, group, scale))
 
 
+def test_the_numpy_keys_of_small_sessions_are_the_kernels(monkeypatch):
+    """sample_keys computes small sessions in numpy while numba is not loaded (inspect): the keys
+    must be the kernel's, or a file read one way would not match its copy read the other."""
+    from ccmma_cli import session as session_mod
+    s = read_session(PAPER)
+    monkeypatch.setattr(session_mod, "KEYS_KERNEL_SAMPLES", 0)
+    kernel = sample_keys(s.readings, s.hole, s.units)
+    monkeypatch.setattr(session_mod, "KEYS_KERNEL_SAMPLES", 10 ** 9)
+    monkeypatch.delitem(__import__("sys").modules, "numba")
+    np.testing.assert_array_equal(sample_keys(s.readings, s.hole, s.units), kernel)
+
+
 def test_sample_keys_match_the_same_samples_in_any_order_and_unit_only():
     s = read_session(PAPER)
     keys = sample_keys(s.readings, s.hole, s.units)
@@ -85,6 +97,11 @@ def test_a_log_written_twice_is_warned_about_by_calibrate_and_inspect(tmp_path):
     assert r.exit_code == 0, r.output
     doc = yaml.safe_load((tmp_path / "C.yaml").read_text())
     assert any("repeat another sample" in w for w in doc["warnings"]), doc["warnings"]
+    # applied to its own session, and inspected, the calibration says it once
+    for args in (("verify", tmp_path / "C.yaml", "-q"), ("inspect", tmp_path / "C.yaml")):
+        r = run(*args)
+        assert r.exit_code == 0, r.output
+        assert " ".join(r.output.split()).count("repeat another sample of the same hole") == 1, (args, r.output)
     # the session as recorded: no such warning
     assert run("calibrate", PAPER, "-o", tmp_path / "D", "-q").exit_code == 0
     assert not any("repeat" in w for w in yaml.safe_load((tmp_path / "D.yaml").read_text())["warnings"])
@@ -109,11 +126,17 @@ def test_a_second_file_with_the_same_samples_reordered_or_in_degrees_is_refused(
     with pytest.raises(SessionError, match="repeat samples of"):
         refuse_repeated_files([s, read_session(half)])
     other = read_session(SAMPLES / "paper-two-placements.h5")
-    few = np.r_[np.arange(3), s.n_samples + np.arange(other.n_samples)]
+    few = np.r_[np.arange(60), s.n_samples + np.arange(other.n_samples)]
     both = dataclasses.replace(other, readings=np.vstack([s.readings, other.readings])[few],
                                hole=np.r_[s.hole, other.hole][few], placement=np.r_[s.placement, other.placement][few],
                                time_s=None, arm_temperature_C=None)
-    refuse_repeated_files([s, read_session(write_session(tmp_path / "few.h5", both))])
+    few_path = write_session(tmp_path / "few.h5", both)
+    refuse_repeated_files([s, read_session(few_path)])
+    # nor warned of as repeats within a file: neither file repeats its own samples (the warning
+    # was computed on the pooled session, where 60 of 1360 samples were "repeats")
+    r = run("calibrate", PAPER, few_path, "-o", tmp_path / "P", "-q")
+    assert r.exit_code in (0, 1), r.output
+    assert not any("repeat another sample" in w for w in yaml.safe_load((tmp_path / "P.yaml").read_text())["warnings"])
 
 
 def test_radians_declared_as_degrees_are_warned_about(tmp_path):

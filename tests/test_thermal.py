@@ -575,3 +575,13 @@ def test_probe_reasons_read_the_frames_axes_as_unit_vectors():
     assert "turns by at most 0.11 deg" in plain      # from the mean direction: half the 0.22 deg span
     for factor in (1 - 11.5e-6 * 15, 1 + 11.5e-6 * 15):      # a steel tool at 5 °C and at 35 °C
         assert pq._reason(args[0], factor * rotation, *args[1:]) == plain
+
+
+def test_simulate_refuses_a_board_coefficient_every_reader_would_refuse(tmp_path):
+    """Re-read of the change: the importer checked --board-cte, simulate (the same writer) did not,
+    and wrote a session that inspect then refused. The writer checks it now."""
+    r = run("simulate", "--board-cte", "0.002", "--board-temperature-C", "21", "-o", tmp_path / "x.h5", "-q")
+    assert_refused(r, "--board-cte", "|value| <= 0.001", "found 0.002")
+    assert not (tmp_path / "x.h5").exists()
+    r = run("simulate", "--board-cte", "11.5", "--board-temperature-C", "21", "-o", tmp_path / "y.h5", "-q")
+    assert_refused(r, "11.5 ppm/K is 11.5e-6 1/K")
