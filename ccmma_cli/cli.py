@@ -89,9 +89,9 @@ def _calibration(path: Path, allow_implausible: bool = False):
     """The calibration a command applies, with the warnings its calibrate recorded (the rejection's
     limit reached, temperatures ignored, a log written twice, ...) printed: they weaken every result
     made with it, not only calibrate's own (docs/METROLOGY.md §6)."""
-    from ccmma_cli.result import read_calibration, recorded_warnings
+    from ccmma_cli.result import read_calibration
     cal = read_calibration(path, allow_implausible=allow_implausible)
-    for w in recorded_warnings(cal.document):
+    for w in cal.recorded_warnings:
         err.print(f"warning: {escape(str(path))} (from its calibration): {escape(w)}")
     return cal
 
@@ -473,8 +473,7 @@ def verify(
                 err.print(f"warning: {r['session']}: {w}")
         failures = [f for r in reports for f in v.violations(r, limits)]
         if as_json:
-            from ccmma_cli.result import recorded_warnings
-            _print_json({"calibration": str(calibration), "calibration_warnings": recorded_warnings(cal.document),
+            _print_json({"calibration": str(calibration), "calibration_warnings": cal.recorded_warnings,
                          "limits": limits.active(), "sessions": reports, "violations": failures,
                          "passed": not failures})
         else:
@@ -671,10 +670,9 @@ def measure(
         for w in warnings:
             err.print(f"warning: {w}")
         if as_json:
-            from ccmma_cli.result import recorded_warnings
             doc = {"calibration": str(calibration), "log": str(log), "arm": cal.arm.name,
                    "n_points": int(points.shape[0]), "output": str(output), "columns": list(columns),
-                   "warnings": warnings, "calibration_warnings": recorded_warnings(cal.document)}
+                   "warnings": warnings, "calibration_warnings": cal.recorded_warnings}
             if env is not None:
                 doc["envelope"] = env
             if stated is not None:
@@ -728,8 +726,7 @@ def accept(
         _session_warnings(loaded)
         doc = run(cal, loaded, limits, chosen)
         if as_json:
-            from ccmma_cli.result import recorded_warnings
-            _print_json({**doc, "calibration_warnings": recorded_warnings(cal.document)})
+            _print_json({**doc, "calibration_warnings": cal.recorded_warnings})
         else:
             render.accept(doc)
             render.sphere_fits(cal, [s for s in loaded if s.artefact == "sphere"])
@@ -782,13 +779,9 @@ def probe(
         probe_doc = pq.probe_document(fit, cal.arm.tool_mm, str(calibration), session_sha256(calibration), loaded)
         if ball is not None:
             probe_doc["tip"] = pq.tip_diameter(dataclasses.replace(cal.arm, tool_mm=fit.tool_mm), cal.errors, ball)
-            if cal.arm.thermal:
-                # a sphere session carries no temperatures (session.py): the arm is taken at 20 °C
-                probe_doc["warnings"].append(
-                    f"{ball.source}: the sphere session records no temperature and the arm '{cal.arm.name}' has "
-                    "expansion coefficients: its tip diameter is fitted with the arm at 20 °C (a 6-axis aluminium "
-                    "arm at 35 °C gave it 20 µm small); probe the sphere near 20 °C")
-                err.print(f"warning: {escape(probe_doc['warnings'][-1])}")
+            for w in pq.sphere_warnings(cal.arm, ball):
+                probe_doc["warnings"].append(w)
+                err.print(f"warning: {escape(w)}")
         yaml_path, h5_path, doc = write_probe_calibration(yaml_path, cal, probe_doc, force=force, inputs=inputs)
         if as_json:
             _print_json(doc)

@@ -352,6 +352,16 @@ def likely_causes(checks, probe_doc: dict, fixed_reasons: dict | None = None) ->
     return causes
 
 
+def sphere_warnings(arm: ArmModel, sphere_session) -> list[str]:
+    """A sphere session carries no temperatures (session.py refuses them): with an arm that
+    expands, its tip diameter is fitted with the arm at 20 °C, and says so."""
+    if not arm.thermal:
+        return []
+    return [f"{sphere_session.source}: the sphere session records no temperature and the arm '{arm.name}' has "
+            "expansion coefficients: its tip diameter is fitted with the arm at 20 °C (a 6-axis aluminium arm at "
+            "35 °C gave it 20 µm small); probe the sphere near 20 °C"]
+
+
 def tip_diameter(arm: ArmModel, errors: np.ndarray, sphere_session) -> dict:
     """The probe's effective tip diameter from a sphere session probed with it: the fitted sphere
     through the tip centres has radius R + r, so d = 2 R_fit - D_certified, per sphere and combined

@@ -332,6 +332,10 @@ class CalibrationModel:
     source: str
 
     @property
+    def recorded_warnings(self) -> list[str]:
+        return recorded_warnings(self.document)
+
+    @property
     def failed_checks(self) -> list[dict]:
         return [c for c in self.document.get("checks") or [] if c.get("verdict") != "pass"]
 

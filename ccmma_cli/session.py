@@ -95,11 +95,16 @@ class Session:
     def n_joints(self) -> int:
         return int(self.readings.shape[1])
 
+    @property
+    def probed(self) -> tuple[np.ndarray, str]:
+        """What each sample probed, and its name: the sphere of a sphere session, else the hole."""
+        return (self.sphere_index, "sphere") if self.artefact == "sphere" else (self.hole, "hole")
+
     @functools.cached_property
     def repeat_keys(self) -> np.ndarray:
         """`sample_keys` of this session's samples, computed once (refusing repeated files and the
         repeated-sample warning each ask)."""
-        return sample_keys(self.readings, self.sphere_index if self.artefact == "sphere" else self.hole, self.units)
+        return sample_keys(self.readings, self.probed[0], self.units)
 
     @functools.cached_property
     def content_sha256(self) -> str:
@@ -866,11 +871,11 @@ def check_board_cte(cte, path, field: str, fix: str, found: str | None = None) -
     """A board's linear expansion coefficient: finite, |value| <= MAX_CTE_PER_K (1/K). One test for
     the reader, the writer (simulate, import-csv) and the importer's option, so that nothing writes
     a session that every reader then refuses."""
-    if isinstance(cte, int | float) and not isinstance(cte, bool) and math.isfinite(cte) and abs(cte) <= MAX_CTE_PER_K:
+    number = isinstance(cte, int | float) and not isinstance(cte, bool) and math.isfinite(cte)
+    if number and abs(cte) <= MAX_CTE_PER_K:
         return
     # a value that is a plausible number of ppm/K (0.1 to 1000) most likely is one
-    ppm = (f" ({cte:g} ppm/K is {cte:g}e-6 1/K)" if isinstance(cte, int | float) and not isinstance(cte, bool)
-           and math.isfinite(cte) and 0.1 <= abs(cte) <= 1e3 else "")
+    ppm = f" ({cte:g} ppm/K is {cte:g}e-6 1/K)" if number and 0.1 <= abs(cte) <= 1e3 else ""
     raise SessionError(f"expected the board's linear expansion coefficient in 1/K, |value| <= {MAX_CTE_PER_K:g} "
                        f"(steel 11.5e-6, invar 1.2e-6), found {found if found is not None else repr(cte)}{ppm}",
                        path=path, field=field, fix=fix)
@@ -1313,10 +1318,8 @@ def temperature_warnings(session: Session) -> list[str]:
 
 def session_reading_warnings(session: Session) -> list[str]:
     """reading_warnings of a session (its units; its holes, or spheres)."""
-    if session.artefact == "sphere":
-        return reading_warnings(session.readings, session.units, session.sphere_index, "sphere",
-                                keys=session.repeat_keys)
-    return reading_warnings(session.readings, session.units, session.hole, keys=session.repeat_keys)
+    group, name = session.probed
+    return reading_warnings(session.readings, session.units, group, name, keys=session.repeat_keys)
 
 
 def range_warnings(session: Session, arm) -> list[str]:
